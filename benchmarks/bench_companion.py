@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         proc.wait(10)
     print(json.dumps(result, indent=2))
     if args.json:
-        from pupil_gazecorr.atomic import atomic_write_json
+        from pupil_gazecorr.core.atomic import atomic_write_json
 
         atomic_write_json(args.json, result)
     return 0

@@ -14,9 +14,9 @@ import sys
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from pupil_gazecorr import bench  # noqa: E402
+from pupil_gazecorr.bench import cli  # noqa: E402
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    bench.configure_parser(parser)
-    sys.exit(bench.run(parser.parse_args()))
+    cli.configure_parser(parser)
+    sys.exit(cli.run(parser.parse_args()))

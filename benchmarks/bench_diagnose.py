@@ -30,7 +30,7 @@ from benchmarks._timing import best_seconds
 def bench(seed: int = 0) -> dict:
     import numpy as np
 
-    from pupil_gazecorr.data import Dataset
+    from pupil_gazecorr.core.dataset import Dataset
     from pupil_gazecorr.diagnose import search
     from pupil_gazecorr.diagnose.fit import FixationData, fit, predict
     from pupil_gazecorr.sim import protocols

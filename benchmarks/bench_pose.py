@@ -1,7 +1,7 @@
 """Marker detection + screen pose per 1088 × 1080 frame, on one core, against a reference.
 
-The benchmark itself is :func:`pupil_gazecorr.posebench.run_pose_bench` (in the package, so
-that ``gazecorr bench`` measures the same thing installed or from a checkout); this is its
+The benchmark itself is :func:`pupil_gazecorr.bench.pose.run_pose_bench` (in the package,
+so that ``gazecorr bench`` measures the same thing installed or from a checkout); this is its
 command line.
 
 Run: ``python benchmarks/bench_pose.py [--n 200] [--threads 1] [--json OUT]``.
@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from pupil_gazecorr.atomic import atomic_write_text
-from pupil_gazecorr.posebench import run_pose_bench
+from pupil_gazecorr.bench.pose import run_pose_bench
+from pupil_gazecorr.core.atomic import atomic_write_text
 
 __all__ = ["main", "run_pose_bench"]
 

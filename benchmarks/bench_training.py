@@ -32,7 +32,7 @@ def bench(threads: int = 2) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     import torch
 
-    from pupil_gazecorr.geometry import from_angular, look_at_normal, reproject_onto_plane
+    from pupil_gazecorr.core.geometry import from_angular, look_at_normal, reproject_onto_plane
     from training.config import load_config
     from training.export import onnx_bytes
     from training.nets import GazeNet
@@ -89,7 +89,7 @@ def bench(threads: int = 2) -> dict:
     # --- inference -----------------------------------------------------------------------
     import onnxruntime as ort
 
-    from pupil_gazecorr import model_contract as mc
+    from pupil_gazecorr.models import contract as mc
 
     net.eval()
     data = onnx_bytes(net, {mc.META_KIND: "cornn"})

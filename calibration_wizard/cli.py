@@ -21,8 +21,8 @@ import threading
 import time
 from pathlib import Path
 
-from pupil_gazecorr.atomic import atomic_write_json
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.atomic import atomic_write_json
+from pupil_gazecorr.core.errors import GazeCorrError
 
 from .fixations import StabilityCriteria
 from .plan import QUICK_CAL_FRACTIONS, QUICK_VAL_FRACTIONS
@@ -142,7 +142,7 @@ def load_scene_camera(args) -> None:
     The path is made absolute: the profile records it as its ``intrinsics_source``, and the
     plugin reads it back to check it uses the same intrinsics.
     """
-    from pupil_gazecorr.camera import CameraModel
+    from pupil_gazecorr.core.camera import CameraModel
 
     if isinstance(getattr(args, "scene_camera", None), (str, Path)):
         args.scene_camera = CameraModel.from_scene_camera_json(Path(args.scene_camera).resolve())
@@ -150,7 +150,7 @@ def load_scene_camera(args) -> None:
 
 def pick_camera(args, device):
     """The intrinsics to calibrate through: ``--scene-camera``, Neon's own, the defaults."""
-    from pupil_gazecorr.camera import CameraModel
+    from pupil_gazecorr.core.camera import CameraModel
 
     load_scene_camera(args)
     if getattr(args, "scene_camera", None) is not None:
@@ -253,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     source = None
     try:
-        from pupil_gazecorr.profiles import profile_path
+        from pupil_gazecorr.correction.profiles import profile_path
 
         profile_path(args.wearer)  # a bad wearer name fails now, not after the calibration
         from pupil_gazecorr.models import load_model

@@ -1,11 +1,11 @@
-"""Build and save the wearer profile the plugin loads (``pupil_gazecorr.profiles``)."""
+"""Build and save the wearer profile the plugin loads (``pupil_gazecorr.correction.profiles``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from pupil_gazecorr.profiles import Profile, save_profile
+from pupil_gazecorr.correction.profiles import Profile, save_profile
 
 
 def _identity(model: Any) -> dict:

@@ -9,13 +9,12 @@ active area. The wearer may instead type the size. Saved as atomic JSON in the c
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from pupil_gazecorr.atomic import atomic_write_json
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.atomic import atomic_write_json, read_json
+from pupil_gazecorr.core.errors import FormatError
 
 CARD_W_MM = 85.60
 CARD_H_MM = 53.98
@@ -81,11 +80,8 @@ def config_dir() -> Path:
 def _load_all(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{path}: line {exc.lineno}: column {exc.colno}: {exc.msg}") from exc
-    if not isinstance(data, dict) or not isinstance(data.get("screens", {}), dict):
+    data = read_json(path)
+    if not isinstance(data.get("screens", {}), dict):
         raise FormatError(f"{path}: expected an object with a 'screens' mapping")
     return data
 

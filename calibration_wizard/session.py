@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from pupil_gazecorr.atomic import atomic_write_json
-from pupil_gazecorr.geometry import (
+from pupil_gazecorr.core.atomic import atomic_write_json
+from pupil_gazecorr.core.geometry import (
     Plane,
     angular_error_deg,
     intersect_rays_plane,
@@ -422,7 +422,7 @@ class WizardSession:
 
     def _validate(self) -> dict[str, Any]:
         """Accuracy on the validation fixations: raw, Eq. 1–2 offset, CalNN ρ + CorNN."""
-        from pupil_gazecorr.correct import GazeCorrector
+        from pupil_gazecorr.correction import GazeCorrector
 
         val = self._arrays("val")
         rho_c = tuple(self.result["rho_rad"]["calnn"])

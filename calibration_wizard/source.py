@@ -21,8 +21,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.geometry import rotation_from_rvec
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.device import NOMINAL_EYE_MM
+from pupil_gazecorr.core.geometry import rotation_from_rvec
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 
 NAN3 = (float("nan"),) * 3
@@ -75,7 +76,7 @@ class Source(Protocol):
 
 
 def facing_pose(distance_mm: float, offset_mm: tuple[float, float] = (0.0, 0.0),
-                eye_mm: tuple[float, float, float] = (65.0, 5.0, -25.0)
+                eye_mm: tuple[float, float, float] = NOMINAL_EYE_MM
                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """A screen pose squarely in front of the wearer's eye at ``distance_mm``.
 

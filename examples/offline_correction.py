@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pupil_gazecorr.recordings import correct_recording, read_export
+from pupil_gazecorr.cloud import correct_recording, read_export
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("export_dir", type=Path)
@@ -40,7 +40,7 @@ summary = correct_recording(args.export_dir, args.out, profile=args.profile, cor
 print(f"{summary['output']}: {summary['status_counts']}")
 
 if truth is not None:
-    from pupil_gazecorr.geometry import angular_error_deg, to_angular
+    from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
 
     cam = read_export(args.export_dir).camera
     with open(summary["output"], newline="") as fh:

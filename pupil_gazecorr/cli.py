@@ -1,9 +1,10 @@
 """``gazecorr``: the plugin's command line.
 
-Each subcommand lives beside the code it drives; its module provides
-``configure_parser(parser)``, which sets ``parser.set_defaults(func=run)`` where
-``run(args) -> int``. Modules are imported only when their subcommand runs, so
-``gazecorr --help`` stays fast and a missing optional dependency only affects its command.
+Each subcommand lives in its area's ``cli.py``, which provides a
+``configure_parser(parser)`` (or the function :data:`SUBCOMMANDS` names) that sets
+``parser.set_defaults(func=run)`` where ``run(args) -> int``. Modules are imported only
+when their subcommand runs, so ``gazecorr --help`` stays fast and a missing optional
+dependency only affects its command.
 """
 
 from __future__ import annotations
@@ -12,14 +13,16 @@ import argparse
 import importlib
 import sys
 
+#: name → ("module[:configure function]", help). The function defaults to configure_parser.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("pupil_gazecorr.demo", "simulated device → calibration → corrected gaze, per distance"),
+    "demo": ("pupil_gazecorr.companion.cli:configure_demo_parser",
+             "simulated device → calibration → corrected gaze, per distance"),
     "simulate": ("pupil_gazecorr.sim.cli", "write simulated datasets (paper protocols, effects)"),
-    "evaluate": ("pupil_gazecorr.evaluate", "accuracy per method, wearer and distance, figures"),
+    "evaluate": ("pupil_gazecorr.evaluation.cli", "accuracy per method, wearer and distance, figures"),
     "sim-device": ("pupil_gazecorr.companion.cli", "run the simulated Companion device"),
-    "correct-recording": ("pupil_gazecorr.recordings", "correct a Pupil Cloud export offline"),
+    "correct-recording": ("pupil_gazecorr.cloud.cli", "correct a Pupil Cloud export offline"),
     "diagnose": ("pupil_gazecorr.diagnose.cli", "what the simulation gets wrong on measured data"),
-    "bench": ("pupil_gazecorr.bench", "measure correction and pose speed against references"),
+    "bench": ("pupil_gazecorr.bench.cli", "measure correction and pose speed against references"),
 }
 
 
@@ -32,10 +35,11 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     wanted = None
     if argv:
         wanted = next((a for a in argv if not a.startswith("-")), None)
-    for name, (module, help_) in SUBCOMMANDS.items():
+    for name, (target, help_) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
         if name == wanted:
-            importlib.import_module(module).configure_parser(p)
+            module, _, func = target.partition(":")
+            getattr(importlib.import_module(module), func or "configure_parser")(p)
     return parser
 
 
@@ -58,7 +62,7 @@ def run_subcommand(parser: argparse.ArgumentParser, argv: list[str],
     if not getattr(args, "func", None):
         parser.print_help()
         return 0 if not argv else 2
-    from .errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
+    from .core.errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
 
     try:
         return int(args.func(args) or 0)

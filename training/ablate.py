@@ -4,7 +4,7 @@ Each row retrains CorNN with one change against the reference configuration (a s
 seed of the reference shows the spread that training noise alone gives), on the
 simulated Wearer-0 robot grid, and measures the mean angular error (paper Eq. 7) on the
 simulated 20-wearer desk grid, with every wearer's offset from the *reference* CalNN
-(paper Eq. 6 on the calibration subset of :mod:`pupil_gazecorr.evaluate`), so a row's
+(paper Eq. 6 on the calibration subset of :mod:`pupil_gazecorr.evaluation`), so a row's
 change is CorNN's alone. Rows are % change in mean error against the reference.
 
 ``--scale small`` (the default, CPU-affordable, ~15 min on 2 cores): units ÷ 5, batch

@@ -22,7 +22,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.errors import GazeCorrError
 from pupil_gazecorr.models import BUNDLED_DIR as BUNDLE_DIR
 
 BUNDLE_COMMAND = "gazecorr-train bundle --preset cpu --seed 0"
@@ -78,7 +78,7 @@ def _threads(cfg) -> None:
 
 
 def cmd_train(args) -> int:
-    from pupil_gazecorr.data import read_dataset
+    from pupil_gazecorr.core.dataset import read_dataset
 
     from .pipeline import run_pipeline
     from .simdata import load_with_truth
@@ -134,7 +134,7 @@ def cmd_bundle(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from pupil_gazecorr.evaluate import resolve_datasets
+    from pupil_gazecorr.evaluation import resolve_datasets
 
     from . import protocol
 

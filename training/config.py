@@ -8,11 +8,12 @@ silently.
 
 from __future__ import annotations
 
-import json
+import errno
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.atomic import read_json
+from pupil_gazecorr.core.errors import FormatError
 
 PRESETS = Path(__file__).with_name("presets")
 
@@ -131,13 +132,6 @@ def load_config(name_or_path: str | Path, **overrides) -> TrainConfig:
 
 
 def _read(p: Path) -> dict:
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{p}: bad JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") \
-            from exc
-    if not isinstance(data, dict):
-        raise FormatError(f"{p}: expected a JSON object")
-    return data
+    if not p.exists():      # a missing config or base stays a FileNotFoundError
+        raise FileNotFoundError(errno.ENOENT, "no such config file", str(p))
+    return read_json(p)

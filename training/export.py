@@ -16,8 +16,8 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from pupil_gazecorr import model_contract as mc
-from pupil_gazecorr.errors import ModelError
+from pupil_gazecorr.core.errors import ModelError
+from pupil_gazecorr.models import contract as mc
 
 from .runio import write_bytes_atomic, write_json_atomic
 

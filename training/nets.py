@@ -19,13 +19,13 @@ ACTIVATIONS = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU, "gelu": nn.GELU, "ta
 
 
 def angular_to_cartesian(a: torch.Tensor) -> torch.Tensor:
-    """(θ, φ, d) → (x, y, z), as :func:`pupil_gazecorr.geometry.from_angular`."""
+    """(θ, φ, d) → (x, y, z), as :func:`pupil_gazecorr.core.geometry.from_angular`."""
     v = torch.stack([torch.tan(a[:, 0]), torch.tan(a[:, 1]), torch.ones_like(a[:, 0])], 1)
     return v / torch.linalg.vector_norm(v, dim=1, keepdim=True) * a[:, 2:3]
 
 
 def cartesian_to_angular(p: torch.Tensor) -> torch.Tensor:
-    """(x, y, z) → (θ, φ, d), as :func:`pupil_gazecorr.geometry.to_angular`."""
+    """(x, y, z) → (θ, φ, d), as :func:`pupil_gazecorr.core.geometry.to_angular`."""
     return torch.stack([torch.atan2(p[:, 0], p[:, 2]), torch.atan2(p[:, 1], p[:, 2]),
                         torch.linalg.vector_norm(p, dim=1)], 1)
 

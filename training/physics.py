@@ -26,8 +26,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.geometry import direction_from_angles, from_angular, to_angular
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.geometry import direction_from_angles, from_angular, to_angular
 
 FloatArray = npt.NDArray[np.float64]
 #: Said wherever the physics corrector's accuracy is quoted: its model is the simulator's own.
@@ -195,7 +195,7 @@ def fit_device(dataset: Dataset, start: DeviceGeometry | None = None, noise_deg:
 
 
 def physics_method(geom: DeviceGeometry, noise_deg: float = 0.35, field: bool = True):
-    """A method for :mod:`pupil_gazecorr.evaluate` with a fixed geometry: per-wearer fit."""
+    """A method for :mod:`pupil_gazecorr.evaluation` with a fixed geometry: per-wearer fit."""
     def method(calib: Dataset, test: Dataset, context=None) -> FloatArray:
         w = fit_wearer(calib.gaze_angular(), calib.targets_mm(), geom, noise_deg, field)
         return correct(test.gaze_angular(), test.normals(), geom, w)[:, :2]

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from pupil_gazecorr.data import Dataset
+from pupil_gazecorr.core.dataset import Dataset
 
 from . import physics
 from .export import export_model, write_card

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from pupil_gazecorr import __version__
-from pupil_gazecorr.data import Dataset
+from pupil_gazecorr.core.dataset import Dataset
 
 from . import protocol
 from .config import TrainConfig
@@ -71,7 +71,7 @@ def pair_evaluation(report: dict, name: str = "cornn") -> dict:
     ev = {"what": f"{report['data']} {report.get('protocol') or ''}, {sp['n_wearers']} wearers, "
                   f"{report['n_fixations']} test fixations; per wearer CalNN Eq. 6 offset on "
                   f"{sp['n_calibration'] // max(sp['n_wearers'], 1)} calibration fixations "
-                  "(pupil_gazecorr.evaluate's split), then CorNN; " + plane_note(report),
+                  "(pupil_gazecorr.evaluation's split), then CorNN; " + plane_note(report),
           "calibration": sp["calibration"], "mean_error_deg": m["mean_deg"],
           "sd_deg": m["sd_deg"], "n_fixations": m["n"],
           "per_distance_mean_deg": {d: v["mean_deg"] for d, v in m["per_distance"].items()}}
@@ -108,7 +108,7 @@ def run_pipeline(dataset: Dataset, config: TrainConfig, out_dir: str | Path,
     run_dir : the run folder (config, data, checkpoints, metrics, logs); ``resume``
         continues an interrupted run there.
     test : (dataset, truth) of the paper's test protocol, or None.
-    extra_methods : more methods to evaluate beside the pair (``pupil_gazecorr.evaluate``
+    extra_methods : more methods to evaluate beside the pair (``pupil_gazecorr.evaluation``
         signature), e.g. :data:`training.protocol.EVALUATION_METHODS`.
     """
     out_dir, run_dir = Path(out_dir), Path(run_dir)

@@ -17,9 +17,9 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.geometry import from_angular, look_at_normal, normalize, reproject_onto_plane
-from pupil_gazecorr.offsets import baseline_offset
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.geometry import from_angular, look_at_normal, normalize, reproject_onto_plane
+from pupil_gazecorr.core.offsets import baseline_offset
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -95,7 +95,7 @@ def prepare(dataset: Dataset, offset: npt.ArrayLike | None = None
     """Dataset → un-augmented samples, the offset used and the mask of usable fixations.
 
     ``offset`` defaults to the dataset's own Eq. 1–2 offset (the training wearer's,
-    :func:`pupil_gazecorr.offsets.baseline_offset`).
+    :func:`pupil_gazecorr.core.offsets.baseline_offset`).
     Fixations whose gaze ray misses the screen plane are dropped (mask False).
     """
     target = dataset.target_angular()

@@ -1,4 +1,4 @@
-"""Training's methods on the paper's test protocol (:mod:`pupil_gazecorr.evaluate`).
+"""Training's methods on the paper's test protocol (:mod:`pupil_gazecorr.evaluation`).
 
 The split, the metrics, the Baseline/CorPara and the oracle floor are the Foundation's
 (``gazecorr evaluate``): per wearer, a calibration subset of the desk grid (45 fixations)
@@ -6,33 +6,33 @@ and the rest as test. This module adds training's methods in that registry's sig
 ``fn(calib, test, context) -> (n_test, 2)``:
 
 * a CorNN/CalNN pair (:class:`ContractPair`, torch or ONNX): paper Eq. 6 offset with
-  CalNN on the calibration fixations (:func:`pupil_gazecorr.offsets.calnn_offset`), then
-  CorNN on γ + ρ re-projected (Eq. 3);
+  CalNN on the calibration fixations (:func:`pupil_gazecorr.core.offsets.rho_from_calnn`),
+  then CorNN on γ + ρ re-projected (Eq. 3);
 * ``physics`` (:func:`physics`): the grey-box device geometry fitted on the training
   wearer's data (``context.train``) and a per-wearer gain/bias/field fit;
 * ``physics_contract``: the exported physics pair, like any CorNN/CalNN pair.
 
-``gazecorr evaluate DIR --method physics=training.protocol:physics`` runs them from the
-command line; :func:`evaluate` here runs them with the built-ins from Python.
+Both are registered in the entry-point group ``pupil_gazecorr.evaluation_methods``
+(pyproject.toml), so ``gazecorr evaluate`` runs them; :func:`evaluate` here runs them with
+the built-ins from Python.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from pupil_gazecorr import evaluate as ev
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.offsets import calnn_offset
+from pupil_gazecorr import evaluation as ev
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.offsets import rho_from_calnn
+from pupil_gazecorr.models.loading import BUNDLED_DIR
 
 from .preprocess import apply_offset
 
 FloatArray = npt.NDArray[np.float64]
-ASSETS = Path(__file__).resolve().parents[1] / "pupil_gazecorr" / "assets" / "models"
 
 
 class ContractPair(NamedTuple):
@@ -43,8 +43,7 @@ class ContractPair(NamedTuple):
 
     def offset_arrays(self, normal, target_ang, gaze_ang, distance) -> FloatArray:
         """Paper Eq. 6 from calibration arrays."""
-        pred = self.calnn(np.concatenate([normal, target_ang], 1))
-        return calnn_offset(pred, gaze_ang, distance)
+        return rho_from_calnn(self.calnn, normal, target_ang, gaze_ang, distance).offset
 
     def correct_arrays(self, rho, normal, gaze_ang, plane_point) -> FloatArray:
         gp = apply_offset(gaze_ang, rho, plane_point, normal)
@@ -62,7 +61,7 @@ class ContractPair(NamedTuple):
 
 def onnx_pair(cornn_path, calnn_path) -> ContractPair:
     """A :class:`ContractPair` of two exported files, run by the plugin's loader."""
-    from pupil_gazecorr.models import OnnxModel
+    from pupil_gazecorr.models.loading import OnnxModel
 
     cor, cal = OnnxModel(cornn_path, kind="cornn"), OnnxModel(calnn_path, kind="calnn")
 
@@ -99,8 +98,8 @@ def physics(calib: Dataset, test: Dataset, context=None) -> FloatArray:
 
 
 def physics_contract(calib: Dataset, test: Dataset, context=None) -> FloatArray:
-    """The bundled physics pair (assets/models/physics) through the model contract."""
-    folder = ASSETS / "physics"
+    """The bundled physics pair (pupil_gazecorr/models/assets/physics) through the model contract."""
+    folder = BUNDLED_DIR / "physics"
     if not (folder / "cornn.onnx").is_file():
         raise ev.MethodUnavailable(f"no physics pair at {folder} (gazecorr-train physics)")
     key = "physics_contract_pair"
@@ -119,6 +118,7 @@ def evaluate(test: Dataset, methods: dict[str, Callable] | None = None,
              train: Dataset | None = None, truth: dict | None = None) -> dict:
     """The Foundation's protocol with ``builtins`` plus training's ``methods``."""
     methods = dict(methods or {})
+    ev.discover_methods()
     saved = dict(ev.METHODS)
     try:
         for name, fn in methods.items():

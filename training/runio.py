@@ -6,16 +6,16 @@ import hashlib
 import time
 from pathlib import Path
 
-from pupil_gazecorr.atomic import atomic_open, atomic_write_bytes
-from pupil_gazecorr.data import FIXATIONS_FILE, Dataset
-from pupil_gazecorr.data import write_json_atomic as _write_json_atomic
+from pupil_gazecorr.core.atomic import atomic_open, atomic_write_bytes, atomic_write_json
+from pupil_gazecorr.core.dataset import FIXATIONS_FILE, Dataset
 
 __all__ = ["write_json_atomic", "save_torch_atomic", "dataset_sha256", "RunLog"]
 
 
 def write_json_atomic(path: str | Path, data: dict) -> None:
-    """Atomic JSON (the dataset format's writer), readable by all like any installed file."""
-    _write_json_atomic(path, data, chmod=0o644)
+    """Atomic JSON (:func:`~pupil_gazecorr.core.atomic.atomic_write_json`), readable by all
+    like any installed file."""
+    atomic_write_json(path, data, chmod=0o644)
 
 
 def save_torch_atomic(obj, path: str | Path) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from pupil_gazecorr.data import Dataset, read_dataset, read_truth
+from pupil_gazecorr.core.dataset import Dataset, read_dataset, read_truth
 from pupil_gazecorr.sim import protocols
 
 

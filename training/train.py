@@ -21,8 +21,8 @@ import numpy.typing as npt
 import torch
 from tqdm.auto import tqdm
 
-from pupil_gazecorr.data import Dataset, data_label
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.dataset import Dataset, data_label
+from pupil_gazecorr.core.errors import GazeCorrError
 
 from .config import TrainConfig
 from .nets import GazeNet, count_parameters
@@ -43,7 +43,7 @@ class TrainData(NamedTuple):
 def contract_source(dataset: Dataset) -> str:
     """The model contract's ``trained_on.source``: "simulated", "robot" or "unknown".
 
-    From :func:`pupil_gazecorr.data.data_label`: anything the provenance calls simulated
+    From :func:`pupil_gazecorr.core.dataset.data_label`: anything the provenance calls simulated
     (the simulator, the collector's simulated robot) is "simulated", any other stated
     source measured robot data ("robot"); a dataset without provenance is "unknown", never
     guessed to be measured.

@@ -14,16 +14,15 @@ import json
 import logging
 import time
 import uuid
-import zlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from aiohttp import WSMsgType, web
 
+from ..sim.effects import EFFECTS
 from ..sim.model import Wearer
-
-if TYPE_CHECKING:
-    from .device import SimulatedDevice
+from .state import CompanionState
+from .world import SimWorld
 
 logger = logging.getLogger(__name__)
 
@@ -49,27 +48,6 @@ CAMERA_CONTROLS = {
 }
 
 
-def neon_calibration_bytes(camera, serial: str = "sim001") -> bytes:
-    """An 803-byte Neon ``calibration.bin`` record for this scene camera (CRC32 at the end)."""
-    from pupil_labs.neon_recording.calib import Calibration
-
-    rec = np.zeros((), dtype=Calibration.dtype)
-    rec["version"] = 1
-    rec["serial"] = serial.encode()[:6]
-    rec["scene_camera_matrix"] = camera.camera_matrix
-    rec["scene_distortion_coefficients"] = camera.dist_coefs[:8]
-    eye_k = np.array([[140.0, 0, 96.0], [0, 140.0, 96.0], [0, 0, 1]])
-    for side, x in (("right", -32.0), ("left", 32.0)):
-        rec[f"{side}_camera_matrix"] = eye_k
-        ext = np.eye(4)
-        ext[0, 3] = x
-        rec[f"{side}_extrinsics_affine_matrix"] = ext
-    rec["scene_extrinsics_affine_matrix"] = np.eye(4)
-    raw = bytearray(rec.tobytes())
-    raw[-4:] = (zlib.crc32(bytes(raw[:-4])) & 0xFFFFFFFF).to_bytes(4, "little")
-    return bytes(raw)
-
-
 def _ok(result: Any, message: str = "Success") -> web.Response:
     return web.json_response({"message": message, "result": result})
 
@@ -79,14 +57,13 @@ def _error(status: int, message: str) -> web.Response:
 
 
 class CompanionApi:
-    """aiohttp application serving one `SimulatedDevice`."""
+    """aiohttp application serving one simulated phone's :class:`~.state.CompanionState`."""
 
-    def __init__(self, device: SimulatedDevice) -> None:
-        self.device = device
+    def __init__(self, state: CompanionState) -> None:
+        self.state = state
         self.websockets: set[web.WebSocketResponse] = set()
-        self.recording: dict | None = None
-        self.events: list[dict] = []
-        self.template_data: dict[str, list[str]] = {i["id"]: [""] for i in TEMPLATE_ITEMS}
+        if not state.template_data:
+            state.template_data.update({i["id"]: [""] for i in TEMPLATE_ITEMS})
         self.camera = {k: dict(v) for k, v in CAMERA_CONTROLS.items()}
         now = "2026-01-05T09:00:00Z"
         self.template = {"created_at": now, "updated_at": now, "id": TEMPLATE_ID,
@@ -117,14 +94,14 @@ class CompanionApi:
     async def status(self, request: web.Request) -> web.StreamResponse:
         if request.headers.get("Upgrade", "").lower() == "websocket":
             return await self._websocket(request)
-        return _ok(self.device.components())
+        return _ok(self.state.components())
 
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=None)
         await ws.prepare(request)
         self.websockets.add(ws)
         try:
-            for component in self.device.components():
+            for component in self.state.components():
                 await ws.send_str(json.dumps(component))
             async for msg in ws:  # the client sends nothing; this waits for it to leave
                 if msg.type in (WSMsgType.ERROR, WSMsgType.CLOSE):
@@ -146,32 +123,29 @@ class CompanionApi:
             await ws.close()
 
     # --- recordings and events -----------------------------------------------------------
-    def _recording_component(self, action: str, message: str = "") -> dict:
-        rec = self.recording or {}
-        dur = int((time.time() - rec.get("started", time.time())) * 1e9)
-        return {"model": "Recording", "data": {"action": action, "id": rec.get("id", ""),
-                                               "message": message, "rec_duration_ns": dur}}
-
     async def recording_start(self, request: web.Request) -> web.Response:
-        if self.recording is not None:
+        st = self.state
+        if st.recording is not None:
             return _error(400, "Recording already running")
-        self.recording = {"id": str(uuid.uuid4()), "started": time.time()}
-        await self.broadcast(self._recording_component("START"))
-        return _ok({"id": self.recording["id"]})
+        st.recording = {"id": str(uuid.uuid4()), "started": time.time()}
+        await self.broadcast(st.recording_component("START"))
+        return _ok({"id": st.recording["id"]})
 
     async def recording_stop(self, request: web.Request) -> web.Response:
-        if self.recording is None:
+        st = self.state
+        if st.recording is None:
             return _error(400, "Recording not running")
-        await self.broadcast(self._recording_component("STOP"))
-        self.device.saved_recordings.append(self.recording["id"])
-        self.recording = None
+        await self.broadcast(st.recording_component("STOP"))
+        st.saved_recordings.append(st.recording["id"])
+        st.recording = None
         return _ok({}, "Recording stopped")
 
     async def recording_cancel(self, request: web.Request) -> web.Response:
-        if self.recording is None:
+        st = self.state
+        if st.recording is None:
             return _error(400, "Recording not running")
-        await self.broadcast(self._recording_component("CANCEL"))
-        self.recording = None
+        await self.broadcast(st.recording_component("CANCEL"))
+        st.recording = None
         return _ok({}, "Recording cancelled")
 
     async def event(self, request: web.Request) -> web.Response:
@@ -181,9 +155,9 @@ class CompanionApi:
             ts = int(body.get("timestamp", time.time_ns()))
         except (ValueError, KeyError, TypeError) as exc:
             return _error(400, f"event needs a JSON body with 'name' (and optional 'timestamp'): {exc}")
-        event = {"name": name, "timestamp": ts,
-                 "recording_id": None if self.recording is None else self.recording["id"]}
-        self.events.append(event)
+        rec = self.state.recording
+        event = {"name": name, "timestamp": ts, "recording_id": None if rec is None else rec["id"]}
+        self.state.events.append(event)
         return _ok({"recording_id": event["recording_id"], "timestamp": ts}, "Event received")
 
     # --- templates -----------------------------------------------------------------------
@@ -191,7 +165,7 @@ class CompanionApi:
         return _ok(self.template)
 
     async def get_template_data(self, request: web.Request) -> web.Response:
-        return _ok(self.template_data)
+        return _ok(self.state.template_data)
 
     async def post_template_data(self, request: web.Request) -> web.Response:
         try:
@@ -202,12 +176,12 @@ class CompanionApi:
         unknown = set(body) - known
         if unknown:
             return _error(400, f"unknown template item(s): {sorted(unknown)}")
-        self.template_data.update({k: [str(v) for v in vals] for k, vals in body.items()})
-        return _ok(self.template_data)
+        self.state.template_data.update({k: [str(v) for v in vals] for k, vals in body.items()})
+        return _ok(self.state.template_data)
 
     # --- camera control ------------------------------------------------------------------
     async def get_camera_control(self, request: web.Request) -> web.Response:
-        if not self.device.faults.scene_camera_connected:
+        if not self.state.faults.scene_camera_connected:
             return _error(404, "Camera world not connected")
         names = [k for k in request.query if k != "camera"]
         if len(names) != 1 or names[0] not in self.camera:
@@ -215,7 +189,7 @@ class CompanionApi:
         return _ok({"control_name": names[0], **self.camera[names[0]]})
 
     async def post_camera_control(self, request: web.Request) -> web.Response:
-        if not self.device.faults.scene_camera_connected:
+        if not self.state.faults.scene_camera_connected:
             return _error(404, "Camera world not connected")
         changes = {k: v for k, v in request.query.items() if k != "camera"}
         for k, v in changes.items():
@@ -237,30 +211,30 @@ class CompanionApi:
         return _ok({k: self.camera[k]["current_value"] for k in changes})
 
     async def calibration(self, request: web.Request) -> web.Response:
-        if not self.device.neon:
+        if not self.state.neon:
             return _error(404, "Pupil Invisible has no calibration.bin")
-        return web.Response(body=self.device.calibration_bin,
+        return web.Response(body=self.state.calibration_bin,
                             content_type="application/octet-stream")
 
     # --- simulation control --------------------------------------------------------------
     async def sim_state(self, request: web.Request) -> web.Response:
-        return _ok(self.device.state())
+        return _ok(self.state.snapshot())
 
     async def sim_control(self, request: web.Request) -> web.Response:
         try:
             body = await request.json()
             if not isinstance(body, dict):
                 raise TypeError("body must be a JSON object")
-            apply_control(self.device.world, body)
+            apply_control(self.state.world, body)
         except (ValueError, TypeError, KeyError) as exc:
             return _error(400, f"/sim/control: {exc}")
-        return _ok(self.device.state())
+        return _ok(self.state.snapshot())
 
     async def sim_faults(self, request: web.Request) -> web.Response:
         try:
             body = await request.json()
             action = body["action"]
-            f = self.device.faults
+            f = self.state.faults
             if action == "vanish":
                 asyncio.get_running_loop().call_later(0.05, f.vanish)
                 return _ok(f.state())
@@ -283,7 +257,7 @@ CONTROL_KEYS = ("screen_pose", "target_uv_mm", "target_mm", "wearer", "effects",
                 "blink_rate_hz")
 
 
-def apply_control(world, body: dict) -> None:
+def apply_control(world: SimWorld, body: dict[str, Any]) -> None:
     """Apply a ``/sim/control`` body to a `SimWorld` (the same keys as its setters)."""
     unknown = set(body) - set(CONTROL_KEYS)
     if unknown:
@@ -302,8 +276,6 @@ def apply_control(world, body: dict) -> None:
     if "wearer" in body:
         world.set_wearer(Wearer.from_dict(body["wearer"]))
     if "effects" in body:
-        from ..sim.effects import EFFECTS
-
         eff = {}
         for name, values in dict(body["effects"]).items():
             if name not in EFFECTS:

@@ -1,10 +1,34 @@
-"""``gazecorr sim-device``: run the simulated Companion until Ctrl-C."""
+"""The companion area's commands: ``gazecorr sim-device`` (the simulated Companion until
+Ctrl-C) and ``gazecorr demo`` (:mod:`.demo`)."""
 
 from __future__ import annotations
 
 import argparse
 import signal
 import threading
+from pathlib import Path
+
+
+def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
+    """``gazecorr demo``: simulated device → calibration → corrected gaze, per distance."""
+    parser.add_argument("--json", type=Path, help="write the per-distance numbers here")
+    parser.add_argument("--figure", type=Path, default=Path("out/gazecorr-demo.png"),
+                        help="figure of raw vs corrected error per distance (default: %(default)s)")
+    parser.add_argument("--cornn", type=Path, help="CorNN .onnx (default: the bundled one)")
+    parser.add_argument("--calnn", type=Path, help="CalNN .onnx (default: the bundled one)")
+    parser.add_argument("--seconds", type=float, default=20.0,
+                        help="about how long the evaluation runs (default: %(default)s)")
+    parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.set_defaults(func=run_demo)
+
+
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from .demo import run
+
+    return run(args)
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +48,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..sim.model import DeviceModel
-    from .device import SimulatedDevice, neon_camera
+    from .device import SimulatedDevice
+    from .neon import neon_camera
     from .world import SimWorld
 
     world = SimWorld(DeviceModel(camera=neon_camera()) if args.neon else None, seed=args.seed,

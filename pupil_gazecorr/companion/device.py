@@ -17,30 +17,21 @@ import asyncio
 import contextlib
 import logging
 import threading
-from typing import Any, Literal
+from typing import Any
 
 from aiohttp import web
 
-from ..camera import CameraModel
 from ..sim.model import DeviceModel
-from .api import CompanionApi, neon_calibration_bytes
+from .api import CompanionApi
 from .faults import Faults
 from .h264 import parameter_sets
+from .neon import neon_calibration_bytes, neon_camera
 from .rtsp import RtspServer, StreamConfig
+from .state import CompanionState, Transport
 from .time_echo import handle_time_echo
 from .world import SimWorld
 
 logger = logging.getLogger(__name__)
-
-NEON_CAMERA_MATRIX = ((888.41, 0.0, 805.10), (0.0, 888.36, 618.64), (0.0, 0.0, 1.0))
-NEON_DIST_COEFS = (-0.13019, 0.10850, 7.66e-05, -1.986e-04, 3.54e-05, 0.16973, 0.05219, 0.02493)
-
-
-def neon_camera() -> CameraModel:
-    """A typical Neon scene camera (1600 × 1200), as a ``calibration.bin`` would state it."""
-    return CameraModel(NEON_CAMERA_MATRIX, NEON_DIST_COEFS, 1600, 1200, source="neon:sim001",
-                       serial="sim001")
-
 
 class SimulatedDevice:
     """A Pupil Invisible (or Neon) Companion on 127.0.0.1 for the real realtime-API client.
@@ -60,28 +51,22 @@ class SimulatedDevice:
         Also announce the device over zeroconf (mDNS), as the phone does.
     """
 
-    def __init__(self, transport: Literal["rtspt", "rtsp"] = "rtspt", neon: bool = False,
+    def __init__(self, transport: Transport = "rtspt", neon: bool = False,
                  world: SimWorld | None = None, gaze_hz: float = 200.0, world_fps: float = 30.0,
                  port: int = 0, host: str = "127.0.0.1", discovery: bool = False,
                  name: str = "Sim Companion") -> None:
         if transport not in ("rtspt", "rtsp"):
             raise ValueError(f"transport must be 'rtspt' or 'rtsp', got {transport!r}")
-        self.transport = transport
-        self.neon = bool(neon)
         if world is None:
             world = SimWorld(DeviceModel(camera=neon_camera()) if neon else None)
-        self.world = world
+        faults = Faults(on_sensor_change=self._sensor_changed, on_vanish=self._vanish)
+        #: What the phone is and holds: every server reads and changes this one object.
+        self.phone = CompanionState(
+            world=world, faults=faults, transport=transport, neon=bool(neon), name=name,
+            address=host, port=int(port),
+            calibration_bin=neon_calibration_bytes(world.device.camera) if neon else b"")
         self.gaze_hz, self.world_fps = float(gaze_hz), float(world_fps)
-        self.address = host
-        self.port = int(port)
-        self.rtsp_port = 0
-        self.time_echo_port = 0
-        self.name = name
-        self.device_id = "5a1d0c0de5a1d0c0"
         self.discovery = discovery
-        self.faults = Faults(on_sensor_change=self._sensor_changed, on_vanish=self._vanish)
-        self.saved_recordings: list[str] = []
-        self.calibration_bin = (neon_calibration_bytes(world.device.camera) if self.neon else b"")
         self._sprop_cache: dict[tuple[int, int], str] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -93,6 +78,56 @@ class SimulatedDevice:
         self._runner: web.AppRunner | None = None
         self._echo: asyncio.base_events.Server | None = None
         self._zeroconf: Any = None
+
+    # --- the state, as attributes -------------------------------------------------------
+    @property
+    def world(self) -> SimWorld:
+        return self.phone.world
+
+    @property
+    def faults(self) -> Faults:
+        return self.phone.faults
+
+    @property
+    def transport(self) -> Transport:
+        return self.phone.transport
+
+    @property
+    def neon(self) -> bool:
+        return self.phone.neon
+
+    @property
+    def name(self) -> str:
+        return self.phone.name
+
+    @property
+    def device_id(self) -> str:
+        return self.phone.device_id
+
+    @property
+    def address(self) -> str:
+        return self.phone.address
+
+    @property
+    def port(self) -> int:
+        return self.phone.port
+
+    @property
+    def rtsp_port(self) -> int:
+        return self.phone.rtsp_port
+
+    @property
+    def time_echo_port(self) -> int:
+        return self.phone.time_echo_port
+
+    @property
+    def calibration_bin(self) -> bytes:
+        return self.phone.calibration_bin
+
+    @property
+    def saved_recordings(self) -> list[str]:
+        """Ids of the recordings the client stopped and saved."""
+        return self.phone.saved_recordings
 
     # --- lifecycle -----------------------------------------------------------------------
     def start(self, timeout_s: float = 10.0) -> SimulatedDevice:
@@ -128,49 +163,24 @@ class SimulatedDevice:
     # --- what the phone reports ----------------------------------------------------------
     def components(self) -> list[dict]:
         """The ``/api/status`` components (also pushed over the websocket)."""
-        phone = {"battery_level": 87, "battery_state": "OK", "device_id": self.device_id,
-                 "device_name": self.name, "ip": self.address, "memory": 48_000_000_000,
-                 "memory_state": "OK", "time_echo_port": self.time_echo_port}
-        if self.neon:
-            hw = {"version": "2", "module_serial": "sim001", "glasses_serial": "-1",
-                  "world_camera_serial": "-1"}
-        else:
-            hw = {"version": "1", "glasses_serial": "simgl1", "world_camera_serial": "simwc1",
-                  "module_serial": "-1"}
-        comps = [{"model": "Phone", "data": phone}, {"model": "Hardware", "data": hw},
-                 self._sensor("gaze", True), self._sensor("world", self.faults.scene_camera_connected)]
-        if self._api is not None and self._api.recording is not None:
-            comps.append(self._api._recording_component("START"))
-        return comps
-
-    def _sensor(self, name: str, connected: bool) -> dict:
-        return {"model": "Sensor", "data": {
-            "sensor": name, "conn_type": "DIRECT", "connected": bool(connected),
-            "ip": self.address, "port": self.rtsp_port, "protocol": self.transport,
-            "params": f"camera={name}", "stream_error": False}}
+        return self.phone.components()
 
     def state(self) -> dict:
-        """Everything a test or the control endpoint may want to know."""
-        return {"truth": self.world.truth(), "faults": self.faults.state(),
-                "address": self.address, "port": self.port, "rtsp_port": self.rtsp_port,
-                "transport": self.transport, "neon": self.neon,
-                "stats": dict(self._rtsp.stats) if self._rtsp else {},
-                "recording": None if self._api is None or self._api.recording is None
-                else self._api.recording["id"],
-                "events": list(self._api.events) if self._api else []}
+        """Everything a test or the control endpoint may want to know (``/sim/state``)."""
+        return self.phone.snapshot()
 
     @property
     def events(self) -> list[dict]:
         """Events the client sent (name, timestamp ns, recording id)."""
-        return list(self._api.events) if self._api else []
+        return list(self.phone.events)
 
     @property
     def template_data(self) -> dict:
-        return dict(self._api.template_data) if self._api else {}
+        return dict(self.phone.template_data)
 
     @property
     def stats(self) -> dict:
-        return dict(self._rtsp.stats) if self._rtsp else {}
+        return dict(self.phone.stats)
 
     # --- internals -----------------------------------------------------------------------
     def _sprop(self) -> str:
@@ -198,21 +208,23 @@ class SimulatedDevice:
         loop = asyncio.get_running_loop()
         await asyncio.gather(loop.run_in_executor(None, self._sprop),
                              loop.run_in_executor(None, self.world.warm_up))
-        self._rtsp = RtspServer(StreamConfig(self.world, self.faults, self.gaze_hz,
-                                             self.world_fps, self._sprop, self.neon), self.address)
-        self.rtsp_port = await self._rtsp.start()
-        self._echo = await asyncio.start_server(handle_time_echo, self.address, 0)
-        self.time_echo_port = self._echo.sockets[0].getsockname()[1]
-        self._api = CompanionApi(self)
+        st = self.phone
+        self._rtsp = RtspServer(StreamConfig(st.world, st.faults, self.gaze_hz,
+                                             self.world_fps, self._sprop, st.neon), st.address)
+        st.stats = self._rtsp.stats
+        st.rtsp_port = await self._rtsp.start()
+        self._echo = await asyncio.start_server(handle_time_echo, st.address, 0)
+        st.time_echo_port = self._echo.sockets[0].getsockname()[1]
+        self._api = CompanionApi(st)
         self._runner = web.AppRunner(self._api.app, handle_signals=False, access_log=None)
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.address, self.port)
+        site = web.TCPSite(self._runner, st.address, st.port)
         await site.start()
-        self.port = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
+        st.port = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
         if self.discovery:
             from .discovery import announce
 
-            self._zeroconf = await announce(self)
+            self._zeroconf = await announce(st.name, st.device_id, st.address, st.port)
         self._ready.set()
         await self._stopped.wait()
         await self._shutdown()
@@ -241,7 +253,7 @@ class SimulatedDevice:
 
         async def push() -> None:
             assert self._api is not None and self._rtsp is not None
-            await self._api.broadcast(self._sensor("world", connected))
+            await self._api.broadcast(self.phone.sensor("world", connected))
             if not connected:
                 self._rtsp.close_camera("world")
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..geometry import rotation_from_rvec
+from ..core.geometry import rotation_from_rvec
 from ..sim.effects import apply_effects
 from ..sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 

@@ -26,8 +26,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..data import read_dataset, write_json_atomic
-    from ..errors import FormatError
+    from ..core.atomic import atomic_write_json
+    from ..core.dataset import read_dataset
+    from ..core.errors import FormatError
     from ..sim.effects import EFFECTS
     from . import report
     from .search import search
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     dg = search(ds, effects, progress=sys.stderr.isatty())
     rep = report.to_json(dg, source=str(args.dataset))
     if args.json:
-        write_json_atomic(args.json, rep)
+        atomic_write_json(args.json, rep)
     if args.figures:
         from .figures import write_figures
 
@@ -61,12 +62,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_noise(args: argparse.Namespace) -> int:
-    from ..data import write_json_atomic
+    from ..core.atomic import atomic_write_json
     from .noise import noise_study, write_noise_figure
 
     rep = noise_study(args.dataset)
     if args.json:
-        write_json_atomic(args.json, rep)
+        atomic_write_json(args.json, rep)
     if args.figures:
         from pathlib import Path
 

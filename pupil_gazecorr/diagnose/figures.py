@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_open
+from ..core.atomic import atomic_open
 from .residuals import binned_means
 from .search import Diagnosis
 

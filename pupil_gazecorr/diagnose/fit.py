@@ -21,8 +21,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
-from ..camera import CameraModel
-from ..data import Dataset
+from ..core.camera import CameraModel
+from ..core.dataset import Dataset
 from ..sim.effects import EFFECTS
 from ..sim.model import DeviceModel, Wearer, eye_angles
 
@@ -37,7 +37,7 @@ BOUNDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 
 @dataclass(frozen=True)
 class FixationData:
-    """The arrays a fit needs, taken once from a :class:`~pupil_gazecorr.data.Dataset`.
+    """The arrays a fit needs, taken once from a :class:`~pupil_gazecorr.core.dataset.Dataset`.
 
     Attributes
     ----------

@@ -28,8 +28,8 @@ import pandas as pd
 from scipy import optimize, special
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
-from ..camera import CameraModel
-from ..errors import FormatError
+from ..core.camera import CameraModel
+from ..core.errors import FormatError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -410,7 +410,7 @@ def write_noise_figure(folder: str | Path, path: str | Path, model: NoiseModel =
     simulated at the same sample times (same SD as measured), written atomically."""
     import matplotlib
 
-    from ..atomic import atomic_open
+    from ..core.atomic import atomic_open
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -14,14 +14,14 @@ back for ``gazecorr simulate --model`` and for training.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError
-from ..sim.effects import EFFECTS
+from ..core.atomic import read_json
+from ..core.errors import FormatError
+from ..sim.effects import EFFECTS, effects_from_json
 from ..sim.model import DeviceModel
 from .search import Diagnosis
 
@@ -160,7 +160,7 @@ def to_text(rep: dict) -> str:
 def save_model(path: str | Path, dg: Diagnosis, device: DeviceModel | None = None,
                source: str | None = None) -> Path:
     """Write the extended model (nominal device + diagnosed effect) atomically."""
-    from ..data import write_json_atomic
+    from ..core.atomic import atomic_write_json
 
     dev = device or DeviceModel(camera=dg.data.camera)
     effects = {dg.cause: dg.final.values.tolist()} if dg.cause else {}
@@ -173,7 +173,7 @@ def save_model(path: str | Path, dg: Diagnosis, device: DeviceModel | None = Non
                                   for i, w in enumerate(dg.data.wearers)},
            "provenance": {"made_by": "gazecorr diagnose", "source": source,
                           "n_fixations": dg.n_fixations}}
-    write_json_atomic(path, doc)
+    atomic_write_json(path, doc)
     return Path(path)
 
 
@@ -190,22 +190,10 @@ def load_extended_model(path: str | Path) -> tuple[DeviceModel, dict[str, list[f
         the wrong number of values.
     """
     p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{p}: bad JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-                          ) from exc
-    if not isinstance(doc, dict) or "effects" not in doc or "device" not in doc:
+    doc = read_json(p)
+    if "effects" not in doc or "device" not in doc:
         raise FormatError(f"{p}: an extended model needs keys 'effects' and 'device'")
-    effects = {}
-    for name, vals in dict(doc["effects"]).items():
-        if name not in EFFECTS:
-            raise FormatError(f"{p}: 'effects': unknown effect {name!r}; known: "
-                              f"{', '.join(sorted(EFFECTS))}")
-        try:
-            effects[name] = EFFECTS[name].values(vals).tolist()
-        except (ValueError, TypeError) as exc:
-            raise FormatError(f"{p}: 'effects.{name}': {exc}") from exc
+    effects = effects_from_json(doc["effects"], str(p))
     try:
         device = DeviceModel.from_dict(doc["device"])
     except (KeyError, TypeError, ValueError) as exc:

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-from ..data import Dataset
+from ..core.dataset import Dataset
 from ..sim.effects import EFFECTS
 from .fit import FitResult, FixationData, fit, predict, wearer_weights
 from .heldout import HeldOut, cross_fit, split_groups

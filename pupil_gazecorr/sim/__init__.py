@@ -1,7 +1,7 @@
 """The physical simulator: forward model, effects, the paper's protocols (DESIGN §5)."""
 
 from .effects import EFFECTS, Effect, apply_effects, parse_effect
-from .model import NOMINAL_EYE_MM, NOMINAL_Z0_MM, DeviceModel, Wearer, simulate_gaze_pixels
+from .model import DeviceModel, Wearer, simulate_gaze_pixels
 from .protocols import (
     DESK_DISTANCES_MM,
     ROBOT_N_FIXATIONS,
@@ -13,7 +13,7 @@ from .protocols import (
 )
 
 __all__ = [
-    "DESK_DISTANCES_MM", "EFFECTS", "NOMINAL_EYE_MM", "NOMINAL_Z0_MM", "ROBOT_N_FIXATIONS",
+    "DESK_DISTANCES_MM", "EFFECTS", "ROBOT_N_FIXATIONS",
     "DeviceModel", "Effect", "Wearer", "apply_effects", "default_cohort", "desk_grid",
     "parse_effect", "robot_grid", "robot_wearer", "simulate_gaze_pixels", "simulate_paper",
 ]

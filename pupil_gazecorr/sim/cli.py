@@ -11,40 +11,19 @@ the command line wins).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from ..data import write_dataset
-from ..errors import FormatError
-from .effects import EFFECTS, parse_effect
+from ..core.atomic import read_json
+from ..core.dataset import write_dataset
+from ..core.errors import FormatError
+from .effects import EFFECTS, effects_from_json, parse_effect
 from .protocols import desk_grid, robot_grid, simulate_paper
 
 
 def read_model_effects(path: str | Path) -> dict[str, list[float]]:
     """Effects of a saved extended model (``{"effects": {name: [values]}}``)."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except OSError as exc:
-        raise FileNotFoundError(f"{p}: cannot be read ({exc.strerror or exc})") from exc
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{p}: bad JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-                          ) from exc
-    effects = data.get("effects") if isinstance(data, dict) else None
-    if not isinstance(effects, dict):
-        raise FormatError(f"{p}: expected an object with key 'effects' {{name: [values]}}")
-    out = {}
-    for name, vals in effects.items():
-        if name not in EFFECTS:
-            raise FormatError(f"{p}: 'effects': unknown effect {name!r}; known: "
-                              f"{', '.join(sorted(EFFECTS))}")
-        if isinstance(vals, dict):   # {"values": [...], ...} as a richer save may hold
-            vals = vals.get("values")
-        try:
-            out[name] = EFFECTS[name].values(vals).tolist()
-        except (TypeError, ValueError) as exc:
-            raise FormatError(f"{p}: 'effects.{name}': {exc}") from exc
-    return out
+    return effects_from_json(read_json(p).get("effects"), str(p))
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:

@@ -2,23 +2,23 @@
 
 For offline-correction tests and examples: the scene video is rendered by
 ``sim.render.render_scene`` (the screen with its markers and the target, projected with
-the true distortion) and encoded with PyAV; ``gaze.csv`` holds the pinned forward model's
-gaze pixels *plus* the Companion app's gaze offset (as Cloud's pixels include it), and
-Cloud's azimuth/elevation columns; ``truth.json`` (which only tests and evaluation read)
-holds the targets.
+the true distortion); :func:`pupil_gazecorr.cloud.format.write_export` writes it in
+Cloud's layout. ``gaze.csv`` holds the pinned forward model's gaze pixels *plus* the
+Companion app's gaze offset (as Cloud's pixels include it), and Cloud's azimuth/elevation
+columns; ``truth.json`` (which only tests and evaluation read) holds the targets.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
-from ..camera import CameraModel, cloud_azimuth_elevation_deg
-from ..geometry import rotation_from_rvec
+from ..cloud.format import write_export
+from ..core.atomic import atomic_write_json
+from ..core.camera import CameraModel, cloud_azimuth_elevation_deg
+from ..core.geometry import rotation_from_rvec
 from .model import DeviceModel, Wearer, simulate_gaze_pixels
 
 SECTION_ID = "5e55e55e-0000-4000-8000-000000000001"
@@ -51,9 +51,7 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
     -------
     dict : the truth, also written to ``truth.json``.
     """
-    import av
-
-    from ..screen import MarkerLayout
+    from ..screen.layout import MarkerLayout
     from .render import render_scene
 
     folder = Path(folder)
@@ -80,46 +78,26 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
     if not_worn_rows is not None:
         worn[not_worn_rows[0]:not_worn_rows[1]] = False
 
-    video = folder / "2026-01-01_00-00-00-5e55e55e.mp4"
-    with av.open(str(video), "w") as out:
-        stream = out.add_stream("libx264", rate=int(round(fps)))
-        stream.width, stream.height, stream.pix_fmt = cam.width, cam.height, "yuv420p"
-        stream.options = {"crf": "16", "preset": "ultrafast"}
+    def frames():
         for f in range(n_frames):
             kt = min(int((frame_ts[f] - start_ns) / 1e9 // seconds_per_target), len(uv) - 1)
             hidden = (0, 1, 2, 3) if hidden_frames and hidden_frames[0] <= f < hidden_frames[1] else ()
-            img = render_scene(cam, layout, rvec, tvec, uv[kt], hidden_markers=tuple(
+            yield render_scene(cam, layout, rvec, tvec, uv[kt], hidden_markers=tuple(
                 layout.ids[i] for i in hidden))
-            for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img),
-                                                                   format="bgr24")):
-                out.mux(packet)
-        for packet in stream.encode():
-            out.mux(packet)
 
-    with open(folder / "world_timestamps.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["section id", "recording id", "timestamp [ns]"])
-        for t in frame_ts:
-            w.writerow([SECTION_ID, RECORDING_ID, int(t)])
-    with open(folder / "gaze.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["section id", "recording id", "timestamp [ns]", "gaze x [px]", "gaze y [px]",
-                    "worn", "fixation id", "blink id", "azimuth [deg]", "elevation [deg]"])
-        for i in range(n_gaze):
-            w.writerow([SECTION_ID, RECORDING_ID, int(gaze_ts[i]), f"{cloud_px[i, 0]:.3f}",
-                        f"{cloud_px[i, 1]:.3f}", "1.0" if worn[i] else "0.0", int(k_target[i]) + 1, "",
-                        repr(float(azel[i, 0])), repr(float(azel[i, 1]))])
-    (folder / "scene_camera.json").write_text(json.dumps({
-        "camera_matrix": cam.camera_matrix.tolist(), "dist_coefs": [cam.dist_coefs.tolist()],
-        "serial_number": "sim01", "version": "v1"}, indent=4))
-    (folder / "info.json").write_text(json.dumps({
-        "recording_id": RECORDING_ID, "start_time": int(start_ns), "duration": int(duration * 1e9),
-        "gaze_offset": list(map(float, gaze_offset_px)), "scene_camera_serial_number": "sim01",
-        "data_format_version": "1.4", "app_version": "simulated"}, indent=4))
+    write_export(folder, camera=cam, frames=frames(), fps=fps, frame_ts_ns=frame_ts,
+                 gaze_ts_ns=gaze_ts, gaze_px=cloud_px, worn=worn, fixation_id=k_target + 1,
+                 azimuth_elevation_deg=azel, section_id=SECTION_ID, recording_id=RECORDING_ID,
+                 serial_number="sim01", info={
+                     "recording_id": RECORDING_ID, "start_time": int(start_ns),
+                     "duration": int(duration * 1e9),
+                     "gaze_offset": list(map(float, gaze_offset_px)),
+                     "scene_camera_serial_number": "sim01", "data_format_version": "1.4",
+                     "app_version": "simulated"})
     truth = {"targets_mm": targets.tolist(), "targets_uv_mm": uv.tolist(),
              "gaze_target_index": k_target.tolist(), "screen_rvec": rvec.tolist(),
              "screen_tvec": tvec.tolist(), "wearer": wearer.to_dict(), "device": device.to_dict(),
              "gaze_offset_px": list(map(float, gaze_offset_px)), "hidden_frames": hidden_frames,
              "not_worn_rows": not_worn_rows, "n_frames": n_frames, "n_gaze": n_gaze}
-    (folder / "truth.json").write_text(json.dumps(truth))
+    atomic_write_json(folder / "truth.json", truth, indent=None)
     return truth

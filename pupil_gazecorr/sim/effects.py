@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.errors import FormatError
 from .model import DeviceModel, Wearer
 
 
@@ -164,3 +165,29 @@ def apply_effects(device: DeviceModel, wearer: Wearer,
         eff = EFFECTS[name]
         device, wearer = eff.apply(device, wearer, eff.values(value))
     return device, wearer
+
+
+def effects_from_json(effects: object, where: str) -> dict[str, list[float]]:
+    """Validate the ``effects`` object of an extended-model file: ``{name: [values]}``
+    (or ``{name: {"values": [...]}}``) → ``{name: [values]}``.
+
+    Raises
+    ------
+    FormatError
+        Not an object, an unknown effect, or the wrong number or kind of values (the
+        message names ``where`` and the effect).
+    """
+    if not isinstance(effects, dict):
+        raise FormatError(f"{where}: expected an object with key 'effects' {{name: [values]}}")
+    out: dict[str, list[float]] = {}
+    for name, vals in effects.items():
+        if name not in EFFECTS:
+            raise FormatError(f"{where}: 'effects': unknown effect {name!r}; known: "
+                              f"{', '.join(sorted(EFFECTS))}")
+        if isinstance(vals, dict):   # {"values": [...], ...} as a richer save may hold
+            vals = vals.get("values")
+        try:
+            out[name] = EFFECTS[name].values(vals).tolist()
+        except (TypeError, ValueError) as exc:
+            raise FormatError(f"{where}: 'effects.{name}': {exc}") from exc
+    return out

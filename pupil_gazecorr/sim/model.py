@@ -21,12 +21,10 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from ..camera import CameraModel
+from ..core.camera import CameraModel
+from ..core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM
 
 FloatArray = npt.NDArray[np.float64]
-
-NOMINAL_EYE_MM = (65.0, 5.0, -25.0)
-NOMINAL_Z0_MM = 2000.0
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@
 * :func:`simulate_paper` — writes ``robot/`` and ``desk/`` dataset folders.
 
 Each function returns ``(fixations, meta, truth)``: the table of
-:data:`pupil_gazecorr.data.FIXATION_COLUMNS` (+ extras), the ``meta.json`` with the
+:data:`pupil_gazecorr.core.dataset.FIXATION_COLUMNS` (+ extras), the ``meta.json`` with the
 *nominal* intrinsics, and the truth (true device and wearer parameters per wearer, the
 effects) that only tests and evaluation read.
 
@@ -36,11 +36,12 @@ import numpy.typing as npt
 import pandas as pd
 from tqdm import tqdm
 
-from ..camera import CameraModel
-from ..data import FIXATION_COLUMNS, write_dataset
-from ..geometry import normalize
+from ..core.camera import CameraModel
+from ..core.dataset import FIXATION_COLUMNS, write_dataset
+from ..core.device import NOMINAL_EYE_MM
+from ..core.geometry import normalize
 from .effects import apply_effects
-from .model import NOMINAL_EYE_MM, DeviceModel, Wearer, simulate_gaze_pixels
+from .model import DeviceModel, Wearer, simulate_gaze_pixels
 
 FloatArray = npt.NDArray[np.float64]
 EffectValues = Mapping[str, Sequence[float] | float]

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..camera import CameraModel
+from ..core.camera import CameraModel
 from ..screen import MarkerLayout
 
 UInt8Image = npt.NDArray[np.uint8]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pupil_gazecorr.data import read_dataset
+from pupil_gazecorr.core.dataset import read_dataset
 
 from .conftest import SMALL_GRID
 

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from pupil_gazecorr.data import read_dataset
+from pupil_gazecorr.core.dataset import read_dataset
 
 from .test_end_to_end import _collect, _journal_lines
 

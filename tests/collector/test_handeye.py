@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 from training.collector import kinematics as kin
 from training.collector.cli import main
 from training.collector.handeye import calibrate

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 from training.collector.journal import Journal
 from training.collector.plan import make_plan
 
@@ -39,7 +39,8 @@ def test_a_line_torn_by_a_kill_is_dropped_and_that_waypoint_redone(small_plan, t
     path = j.path
     data = path.read_bytes()
     path.write_bytes(data[: len(data) - 25])  # the process died while writing waypoint 1
-    again = Journal(tmp_path / "run", plan, resume=True)
+    with pytest.warns(UserWarning, match="line 2: incomplete last record ignored"):
+        again = Journal(tmp_path / "run", plan, resume=True)
     assert again.dropped_partial and again.done(0) and not again.done(1)
     again.commit(1, "ok", [_row(1)])
     final = Journal(tmp_path / "run", plan, resume=True)
@@ -51,9 +52,11 @@ def test_a_corrupted_line_is_not_trusted(small_plan, tmp_path):
     plan, _ = small_plan
     j = Journal(tmp_path / "run", plan)
     j.commit(0, "ok", [_row(0)])
-    text = j.path.read_text().replace('"gaze_x_px": 500.0', '"gaze_x_px": 999.0')
-    j.path.write_text(text)
-    assert not Journal(tmp_path / "run", plan, resume=True).done(0)
+    entry = json.loads(j.path.read_text())
+    entry["rows"][0]["gaze_x_px"] = 999.0          # other data under the old checksum
+    j.path.write_text(json.dumps(entry) + "\n")
+    with pytest.warns(UserWarning, match="line 1: incomplete last record ignored"):
+        assert not Journal(tmp_path / "run", plan, resume=True).done(0)
 
 
 def test_resume_refuses_another_plan_and_a_fresh_run_refuses_an_existing_one(small_plan, tmp_path):

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 from training.collector import kinematics as kin
 from training.collector.cli import main
 from training.collector.plan import (
@@ -97,7 +97,7 @@ def test_a_saved_plan_loads_and_an_edited_one_is_refused(small_plan, tmp_path):
     with pytest.raises(FormatError, match="does not match its hash"):
         load_plan(bad)
     (tmp_path / "broken.json").write_text('{"schema": ')
-    with pytest.raises(FormatError, match=r"broken\.json: not JSON \(line 1"):
+    with pytest.raises(FormatError, match=r"broken\.json: bad JSON at line 1"):
         load_plan(tmp_path / "broken.json")
     with pytest.raises(FormatError, match="not a collection plan"):
         (tmp_path / "other.json").write_text('{"hello": 1}')

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from pupil_gazecorr.demo import DISTANCES_CM, target_grid
+from pupil_gazecorr.companion.demo import DISTANCES_CM, target_grid
 
 
 def test_target_grid_covers_the_screen_centre_symmetrically():

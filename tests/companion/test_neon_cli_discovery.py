@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from pupil_labs.realtime_api.simple import Device
 
-from pupil_gazecorr.camera import CameraModel
 from pupil_gazecorr.companion import SimulatedDevice
+from pupil_gazecorr.core.camera import CameraModel
 
 
 def test_neon_mode_serves_its_calibration_and_1600x1200_frames():

@@ -11,10 +11,9 @@ import numpy as np
 import pytest
 from pupil_labs.realtime_api.streaming.nal_unit import extract_payload_from_nal_unit
 
-from pupil_gazecorr.camera import CameraModel
 from pupil_gazecorr.companion import SimControl, SimulatedDevice, SimWorld, read_frame_stamp
-from pupil_gazecorr.companion.api import neon_calibration_bytes
 from pupil_gazecorr.companion.h264 import H264Encoder, parameter_sets
+from pupil_gazecorr.companion.neon import neon_calibration_bytes
 from pupil_gazecorr.companion.rtp import (
     RtpClock,
     gaze_payload,
@@ -24,6 +23,7 @@ from pupil_gazecorr.companion.rtp import (
     split_annexb,
 )
 from pupil_gazecorr.companion.world import write_frame_stamp
+from pupil_gazecorr.core.camera import CameraModel
 from pupil_gazecorr.sim.model import Wearer, simulate_gaze_pixels
 
 

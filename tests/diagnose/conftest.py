@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.geometry import rotation_from_rvec
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.geometry import rotation_from_rvec
 from pupil_gazecorr.sim.effects import apply_effects
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, wearer_gaze_angles
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr.cli import main
-from pupil_gazecorr.data import write_dataset
+from pupil_gazecorr.core.dataset import write_dataset
+from pupil_gazecorr.core.errors import FormatError
 from pupil_gazecorr.diagnose import load_extended_model
 from pupil_gazecorr.diagnose.fit import FixationData, residuals_deg
-from pupil_gazecorr.errors import FormatError
 from pupil_gazecorr.sim.effects import apply_effects
 from pupil_gazecorr.sim.model import Wearer, simulate_gaze_pixels
 
@@ -42,7 +42,7 @@ def test_cli_writes_report_figures_and_model(gain_dataset, tmp_path, capsys, art
     device, effects = load_extended_model(out / "model.json")
     assert set(effects) == {"angular_gain"}
     assert effects["angular_gain"][0] == pytest.approx(0.95, abs=0.002)
-    from pupil_gazecorr.data import read_dataset
+    from pupil_gazecorr.core.dataset import read_dataset
 
     ds = read_dataset(gain_dataset)
     data = FixationData.from_dataset(ds)
@@ -92,7 +92,7 @@ def test_saved_model_drives_gazecorr_simulate(gain_dataset, tmp_path):
     out = tmp_path / "sim"
     assert main(["simulate", "--protocol", "desk", "--out", str(out), "--model", str(model),
                  "--no-progress"]) == 0
-    from pupil_gazecorr.data import read_truth
+    from pupil_gazecorr.core.dataset import read_truth
 
     truth = read_truth(out)
     _, effects = load_extended_model(model)

@@ -117,7 +117,7 @@ def test_implicit_depth_on_the_robot_grid(sim):
 def test_paper_cohort_spectacle_gain_per_wearer_and_fields_left_over():
     # sim.protocols' default cohort: w11–w20 wear −2 D spectacles (gain ≈ 0.95) and every
     # wearer has an own smooth error field, which is not a registered effect.
-    from pupil_gazecorr.data import Dataset
+    from pupil_gazecorr.core.dataset import Dataset
     from pupil_gazecorr.sim import protocols
 
     fx, meta, _ = protocols.desk_grid(seed=0)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from pupil_gazecorr.data import read_dataset, read_truth
-from pupil_gazecorr.evaluate import EvalContext, evaluate
+from pupil_gazecorr.core.dataset import read_dataset, read_truth
+from pupil_gazecorr.evaluation import EvalContext, evaluate
 from pupil_gazecorr.sim.protocols import simulate_paper
 
 

@@ -1,4 +1,4 @@
-"""pupil_gazecorr.atomic: the one atomic-write helper (temp beside the target, fsync, replace)."""
+"""pupil_gazecorr.core.atomic: the one atomic-write helper (temp beside the target, fsync, replace)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import stat
 import numpy as np
 import pytest
 
-from pupil_gazecorr import atomic
-from pupil_gazecorr.atomic import atomic_open, atomic_write_bytes, atomic_write_json, atomic_write_text
+from pupil_gazecorr.core import atomic
+from pupil_gazecorr.core.atomic import atomic_open, atomic_write_bytes, atomic_write_json, atomic_write_text
 
 
 def _names(folder):

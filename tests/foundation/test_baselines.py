@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pupil_gazecorr.baselines import (
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.evaluation.methods.baselines import (
     baseline_correct,
     corpara_correct,
     corpara_translation,
     gaze_on_plane,
 )
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.geometry import angular_error_deg, to_angular
 from pupil_gazecorr.sim import DeviceModel, Wearer, simulate_gaze_pixels
 from pupil_gazecorr.sim.protocols import desk_grid
 

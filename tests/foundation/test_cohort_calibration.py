@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.evaluate import EvalContext, evaluate
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.evaluation import EvalContext, evaluate
 from pupil_gazecorr.sim.protocols import default_cohort, desk_grid, robot_grid
 
 

@@ -9,15 +9,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.data import (
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.dataset import (
     FIXATION_COLUMNS,
     has_truth,
     read_dataset,
     read_truth,
     write_dataset,
 )
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 
 
 def small_table(n: int = 6) -> pd.DataFrame:

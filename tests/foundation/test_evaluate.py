@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import textwrap
 
@@ -10,19 +9,20 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr.cli import main
-from pupil_gazecorr.data import Dataset, read_dataset, read_truth
-from pupil_gazecorr.errors import GazeCorrError
-from pupil_gazecorr.evaluate import (
+from pupil_gazecorr.core.dataset import Dataset, read_dataset, read_truth
+from pupil_gazecorr.core.errors import GazeCorrError
+from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.evaluation import (
     METHODS,
     EvalContext,
     calibration_mask,
     discover_methods,
     evaluate,
     format_table,
-    oracle_targets,
     register_method,
+    registry,
 )
-from pupil_gazecorr.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.evaluation.methods.oracle import oracle_targets
 from pupil_gazecorr.sim.protocols import default_cohort, desk_grid
 
 
@@ -111,32 +111,50 @@ def test_ground_truth_implies_simulated_data_whatever_the_meta_says(paper_dir):
     assert res["data"] == "simulated"
 
 
-def _import_correct_raising(monkeypatch, exc: BaseException) -> None:
-    real = importlib.import_module
+class FakeEntryPoint:
+    """An entry point of the methods' group whose ``load`` raises ``exc``."""
 
-    def fake(name, *a, **k):
-        if name == "pupil_gazecorr.correct":
-            raise exc
-        return real(name, *a, **k)
-    monkeypatch.setattr(importlib, "import_module", fake)
+    def __init__(self, name, exc):
+        self.name, self._exc = name, exc
+
+    def load(self):
+        raise self._exc
 
 
-def test_an_absent_correction_module_is_a_skip_note(monkeypatch):
-    _import_correct_raising(monkeypatch, ModuleNotFoundError(
-        "No module named 'pupil_gazecorr.correct'", name="pupil_gazecorr.correct"))
-    notes = discover_methods()
-    assert any("cornn, cornn+calnn: skipped" in n and "not installed" in n for n in notes)
+def _with_entry_point(monkeypatch, ep) -> None:
+    real = registry.entry_points
+
+    def fake(group):
+        return [*real(group=group), ep] if group == registry.ENTRY_POINT_GROUP else real(group=group)
+    monkeypatch.setattr(registry, "entry_points", fake)
+
+
+def test_every_method_comes_through_the_entry_point_group():
+    notes = discover_methods(refresh=True)
+    assert {"baseline", "corpara", "baseline_wearer", "corpara_wearer", "oracle", "cornn",
+            "cornn+calnn"} <= set(METHODS)
+    assert list(METHODS)[:5] == ["baseline", "corpara", "baseline_wearer", "corpara_wearer",
+                                 "oracle"]   # the paper's references first in every table
+    assert notes[0].startswith("methods: baseline, corpara")
+
+
+def test_a_method_needing_a_package_that_is_not_installed_is_a_skip_note(monkeypatch):
+    _with_entry_point(monkeypatch, FakeEntryPoint("needs_torch", ModuleNotFoundError(
+        "No module named 'torch'", name="torch")))
+    notes = discover_methods(refresh=True)
+    assert any("needs_torch: skipped (torch is not installed)" in n for n in notes)
+    assert "needs_torch" not in METHODS
 
 
 @pytest.mark.parametrize("exc", [
-    ModuleNotFoundError("No module named 'onnxruntime'", name="onnxruntime"),
+    ModuleNotFoundError("No module named 'pupil_gazecorr.gone'", name="pupil_gazecorr.gone"),
     ImportError("cannot import name 'x' from 'pupil_gazecorr.models'"),
     RuntimeError("bug at import time"),
 ])
-def test_a_broken_correction_module_is_an_error_not_a_skip(monkeypatch, exc):
-    _import_correct_raising(monkeypatch, exc)
+def test_a_broken_method_module_is_an_error_not_a_skip(monkeypatch, exc):
+    _with_entry_point(monkeypatch, FakeEntryPoint("broken", exc))
     with pytest.raises(type(exc), match=str(exc.args[0])[:12]):
-        discover_methods()
+        discover_methods(refresh=True)
 
 
 def test_other_areas_add_methods_by_module_function(paper_dir, tmp_path, monkeypatch, capsys):

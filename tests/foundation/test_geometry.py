@@ -6,12 +6,12 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pupil_gazecorr.camera import (
+from pupil_gazecorr.core.camera import (
     CameraModel,
     cloud_azimuth_elevation_deg,
     rays_from_cloud_angles,
 )
-from pupil_gazecorr.geometry import (
+from pupil_gazecorr.core.geometry import (
     angular_error_deg,
     from_angular,
     intersect_rays_plane,

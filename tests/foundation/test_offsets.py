@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pupil_gazecorr.geometry import to_angular
-from pupil_gazecorr.offsets import baseline_offset, calnn_offset, calnn_offset_estimate
+from pupil_gazecorr.core.geometry import to_angular
+from pupil_gazecorr.core.offsets import baseline_offset, calnn_offset, calnn_offset_estimate
 
 
 def test_eq_1_2_weights_each_fixation_by_its_inverse_distance_to_2_m_ahead():

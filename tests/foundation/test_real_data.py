@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pupil_gazecorr.camera import CameraModel, cloud_azimuth_elevation_deg
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.camera import CameraModel, cloud_azimuth_elevation_deg
+from pupil_gazecorr.core.errors import FormatError
 
 
 def test_cloud_angles_are_reproduced_from_pixels_within_a_thousandth_degree(invisible_export):

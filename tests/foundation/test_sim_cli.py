@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from pupil_gazecorr.cli import main
-from pupil_gazecorr.data import read_dataset, read_truth
+from pupil_gazecorr.core.dataset import read_dataset, read_truth
 
 
 def test_paper_protocol_writes_robot_and_desk_with_truth_apart(tmp_path, capsys):

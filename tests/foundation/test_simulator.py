@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.data import FIXATION_COLUMNS, Dataset
-from pupil_gazecorr.geometry import plane_from_pose, rotation_from_rvec, tilt_deg, to_angular
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.dataset import FIXATION_COLUMNS, Dataset
+from pupil_gazecorr.core.geometry import plane_from_pose, rotation_from_rvec, tilt_deg, to_angular
 from pupil_gazecorr.sim import EFFECTS, DeviceModel, Wearer, apply_effects, simulate_gaze_pixels
 from pupil_gazecorr.sim.protocols import (
     DESK_DISTANCES_MM,

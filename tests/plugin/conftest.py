@@ -19,8 +19,8 @@ import pytest
 onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
-from pupil_gazecorr import model_contract as mc  # noqa: E402
-from pupil_gazecorr.sim.model import NOMINAL_EYE_MM, NOMINAL_Z0_MM  # noqa: E402
+from pupil_gazecorr.core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM  # noqa: E402
+from pupil_gazecorr.models import contract as mc  # noqa: E402
 
 
 def contract_meta(kind: str = "cornn", **overrides) -> dict[str, str]:

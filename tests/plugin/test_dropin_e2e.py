@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr import models
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "examples" / "stream_gaze.py"
@@ -152,9 +152,9 @@ def test_bundled_models_keep_their_promise_at_50cm_with_a_calnn_profile(tmp_path
         pytest.fail(f"bundled models missing from {models.BUNDLED_DIR}: the package ships them "
                     f"(`{models.BUNDLE_COMMAND}` writes them)")
     from pupil_gazecorr.companion import SimulatedDevice, SimWorld
-    from pupil_gazecorr.geometry import intersect_rays_plane, plane_from_pose
-    from pupil_gazecorr.offsets import calnn_offset
-    from pupil_gazecorr.profiles import Profile, save_profile
+    from pupil_gazecorr.core.geometry import intersect_rays_plane, plane_from_pose
+    from pupil_gazecorr.core.offsets import calnn_offset
+    from pupil_gazecorr.correction.profiles import Profile, save_profile
     from pupil_gazecorr.sim.model import Wearer
 
     cornn, calnn = models.load_bundled("cornn"), models.load_bundled("calnn")

@@ -4,24 +4,21 @@ from __future__ import annotations
 
 import pytest
 
+from pupil_gazecorr import evaluation as evaluate
 from pupil_gazecorr import models
-from pupil_gazecorr.correct import evaluation_methods
+from pupil_gazecorr.evaluation.methods import cornn
 
 
-def test_the_plugin_provides_cornn_and_cornn_calnn():
-    from pupil_gazecorr import evaluate
-
-    methods = evaluation_methods()
-    assert set(methods) == {"cornn", "cornn+calnn"}
+def test_the_plugin_provides_cornn_and_cornn_calnn_through_the_entry_points():
     evaluate.discover_methods()
-    assert {"cornn", "cornn+calnn"} <= set(evaluate.METHODS)
+    assert evaluate.METHODS["cornn"].fn is cornn.method_cornn
+    assert evaluate.METHODS["cornn+calnn"].fn is cornn.method_cornn_calnn
 
 
 @pytest.mark.skipif(not (models.bundled_available("cornn") and models.bundled_available("calnn")),
                     reason="bundled models not installed (the training area exports them)")
 def test_cornn_with_calnn_offset_beats_baseline_on_simulated_desk_wearers():
-    from pupil_gazecorr import evaluate
-    from pupil_gazecorr.data import Dataset
+    from pupil_gazecorr.core.dataset import Dataset
     from pupil_gazecorr.sim.protocols import default_cohort, desk_grid
 
     cohort = default_cohort(seed=5)[:3]

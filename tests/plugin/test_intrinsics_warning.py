@@ -14,9 +14,9 @@ import warnings
 
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.profiles import Profile
-from pupil_gazecorr.recordings import correct_recording
+from pupil_gazecorr.cloud import correct_recording
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.correction.profiles import Profile
 from pupil_gazecorr.simple import Device, check_profile_intrinsics
 
 

@@ -7,10 +7,10 @@ import re
 import numpy as np
 import pytest
 
-from pupil_gazecorr import model_contract as mc
 from pupil_gazecorr import models
-from pupil_gazecorr.errors import ModelError
+from pupil_gazecorr.core.errors import ModelError
 from pupil_gazecorr.models import OnnxModel, load_bundled, load_model
+from pupil_gazecorr.models import contract as mc
 
 
 def test_a_contract_honouring_model_loads_and_runs(identity_path):
@@ -94,7 +94,7 @@ def test_wrong_kind_corrupt_and_missing_files_are_refused(tmp_path, identity_pat
 
 
 def test_a_missing_bundled_model_says_how_to_get_one(tmp_path, monkeypatch, g):
-    monkeypatch.setattr(models, "BUNDLED_DIR", tmp_path)
+    monkeypatch.setattr(models.loading, "BUNDLED_DIR", tmp_path)
     with pytest.raises(ModelError,
                        match=re.escape("`gazecorr-train bundle --preset cpu --seed 0` writes it")):
         load_bundled("cornn")

@@ -7,23 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.correct import CORRECTED_STATUSES, CorrectionRecord, GazeCorrector
-from pupil_gazecorr.geometry import Plane, angular_error_deg, plane_from_pose, to_angular
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.geometry import Plane, angular_error_deg, plane_from_pose, to_angular
+from pupil_gazecorr.correction import CORRECTED_STATUSES, CorrectionRecord, GazeCorrector
+from pupil_gazecorr.screen import KnownPose
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 
 
-class Pose:
-    """A screen pose as the screen area reports it (rvec, tvec: screen → camera)."""
-
-    def __init__(self, rvec, tvec, **extra):
-        self.rvec = np.asarray(rvec, float)
-        self.tvec = np.asarray(tvec, float)
-        self.__dict__.update(extra)
+def Pose(rvec, tvec, **known) -> KnownPose:
+    """A screen pose given as numbers (rvec, tvec: screen → camera), as a journal or a robot
+    would give it: a ``PoseLike`` like the screen area's own ``ScreenPose``."""
+    return KnownPose(np.asarray(rvec, float), np.asarray(tvec, float), **known)
 
 
 def screen_targets(pose: Pose, n_u: int = 10, n_v: int = 8, w: float = 500.0, h: float = 300.0):
-    from pupil_gazecorr.geometry import rotation_from_rvec
+    from pupil_gazecorr.core.geometry import rotation_from_rvec
 
     u, v = np.meshgrid(np.linspace(-w / 2, w / 2, n_u), np.linspace(-h / 2, h / 2, n_v))
     uv = np.stack([u.ravel(), v.ravel()], 1)
@@ -163,7 +161,7 @@ def test_uncertainty_combines_model_card_pose_and_profile(camera, identity_path)
     pose = POSES["50cm-square"]
     plain = GazeCorrector(camera, cornn=identity_path).correct(500, 500, pose)
     assert plain.uncertainty_deg == pytest.approx(0.0)   # the card states SD 0
-    noisy = Pose(pose.rvec, pose.tvec, depth_sd_mm=10.0)
+    noisy = Pose(pose.rvec, pose.tvec, position_sd_mm=10.0)
     rec = GazeCorrector(camera, cornn=identity_path).correct(500, 500, noisy)
     assert rec.uncertainty_deg == pytest.approx(math.degrees(65.0 * 10.0 / 500.0 ** 2), rel=1e-6)
 
@@ -175,9 +173,9 @@ def test_plane_from_a_pose_faces_the_camera():
 
 
 def test_a_refused_pose_falls_back_to_the_cached_pose(camera, identity_path):
-    from pupil_gazecorr.correct import pose_usable
+    from pupil_gazecorr.screen import pose_usable
 
-    refused = Pose([np.nan] * 3, [np.nan] * 3, ok=False)
+    refused = Pose([np.nan] * 3, [np.nan] * 3, status="too_few_markers")
     assert not pose_usable(refused) and not pose_usable(None)
     corr = GazeCorrector(camera, cornn=identity_path, fresh_s=0.1)
     assert corr.correct(500, 500, refused, timestamp_ns=10).status == "no_screen"
@@ -235,3 +233,59 @@ def test_a_real_screen_pose_from_a_rendered_frame_drives_the_pipeline(camera, or
     assert err.max() < 0.05 and uv_err < 2.0
     expected = math.degrees(65.0 * pose.quality.position_sd_mm / np.linalg.norm(pose.tvec) ** 2)
     assert out["uncertainty_deg"][0] == pytest.approx(expected, rel=1e-6)
+
+
+def test_statuses_are_one_enum_that_reads_and_writes_as_its_strings():
+    from pupil_gazecorr.correction import CorrectionStatus as S
+
+    assert S.CORRECTED == "corrected" and str(S.STALE_POSE) == "stale_pose"
+    assert f"{S.NO_SCREEN}" == "no_screen" and S("off_plane") is S.OFF_PLANE
+    assert "disabled" in {s.value for s in S}          # the drop-in's status is one of them
+    assert {s for s in S if s.corrected} == CORRECTED_STATUSES
+    assert set(CORRECTED_STATUSES) == {"corrected", "stale_pose", "fallback_plane"}
+
+
+def test_given_pose_times_are_aged_by_the_corrector_then_the_fallback_applies(camera, identity_path):
+    """Offline correction hands each sample its nearest pose and that pose's time: whether the
+    pose is fresh, stale or too old (then the fallback plane) is the corrector's policy."""
+    fallback = Plane(np.array([0.0, 0.0, 700.0]), np.array([0.0, 0.0, -1.0]))
+    corr = GazeCorrector(camera, cornn=identity_path, fallback=fallback, fresh_s=0.1, max_age_s=0.5)
+    pose = POSES["50cm-square"]
+    refused = Pose([np.nan] * 3, [np.nan] * 3, status="reprojection")
+    t = np.array([0, 0, 0, 0, 0]) + 10**9
+    pose_t = t + np.array([50, -300, 900, 0, 0]) * 10**6      # 50 ms after, 300 ms before, …
+    planes = [pose, pose, pose, refused, None]
+    out = corr.correct_batch(np.full((5, 2), 500.0), planes, timestamps_ns=t,
+                             pose_timestamps_ns=pose_t)
+    assert list(out["status"]) == ["corrected", "stale_pose", "fallback_plane", "fallback_plane",
+                                   "fallback_plane"]
+    assert out["distance_mm"][0] < 600 < out["distance_mm"][2]   # the pose at 50 cm, else 70 cm
+    plain = GazeCorrector(camera, cornn=identity_path, fresh_s=0.1, max_age_s=0.5)
+    out = plain.correct_batch(np.full((5, 2), 500.0), planes, timestamps_ns=t,
+                              pose_timestamps_ns=pose_t)
+    assert list(out["status"]) == ["corrected", "stale_pose", "no_screen", "no_screen", "no_screen"]
+    with pytest.raises(ValueError, match="one pose"):
+        plain.correct_batch(np.full((5, 2), 500.0), pose, timestamps_ns=t, pose_timestamps_ns=pose_t)
+
+
+def test_another_wearer_gets_a_corrector_that_shares_table_model_and_tracker(camera, identity_path):
+    from pupil_gazecorr.correction import Profile
+
+    corr = GazeCorrector(camera, cornn=identity_path)
+    corr.update_pose(POSES["50cm-square"], timestamp_ns=0)
+    other = corr.with_profile(Profile("w2", rho_rad=(math.radians(1.0), 0.0)))
+    assert other.rho_rad == pytest.approx((math.radians(1.0), 0.0)) and corr.rho_rad == (0.0, 0.0)
+    assert other.lens is corr.lens and other.cornn is corr.cornn and other.tracker is corr.tracker
+    a, b = corr.correct(500, 500, timestamp_ns=1), other.correct(500, 500, timestamp_ns=1)
+    assert a.status == b.status == "corrected"
+    assert b.theta - a.theta == pytest.approx(math.radians(1.0), abs=1e-6)
+    assert corr.with_rho((0.0, 0.0)).correct(500, 500, timestamp_ns=1).theta == pytest.approx(a.theta)
+
+
+def test_anything_that_is_not_a_pose_or_a_plane_is_refused_by_name(camera, identity_path):
+    from pupil_gazecorr.correction import plane_context
+
+    with pytest.raises(TypeError, match="PoseLike"):
+        plane_context(object(), 766.0)
+    with pytest.raises(TypeError, match="PoseLike"):
+        GazeCorrector(camera, cornn=identity_path, fallback=(np.zeros(3), np.ones(3)))

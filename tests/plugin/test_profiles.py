@@ -8,9 +8,9 @@ import os
 
 import pytest
 
-from pupil_gazecorr import profiles
-from pupil_gazecorr.errors import ProfileError
-from pupil_gazecorr.profiles import Profile, list_profiles, load_profile, save_profile
+from pupil_gazecorr.core.errors import ProfileError
+from pupil_gazecorr.correction import profiles
+from pupil_gazecorr.correction.profiles import Profile, list_profiles, load_profile, save_profile
 
 
 def make(name="ana", **kw):
@@ -58,7 +58,7 @@ def test_writes_are_atomic_an_interrupted_write_keeps_the_old_file(config_dir, m
 
 
 @pytest.mark.parametrize("content, message", [
-    ("{not json", "corrupt profile, line 1 column 2"),
+    ("{not json", "bad JSON at line 1, column 2"),
     ("[1, 2]", "must be a JSON object"),
     ('{"schema": "other"}', "not a pupil-gazecorr profile"),
     ('{"schema": "gazecorr.profile", "schema_version": 99, "name": "x", "rho_rad": [0, 0]}',
@@ -92,8 +92,8 @@ def test_missing_profile_and_bad_names(config_dir):
 def test_the_pipeline_uses_the_profile_rho(config_dir, identity_path):
     import numpy as np
 
-    from pupil_gazecorr.correct import GazeCorrector
-    from pupil_gazecorr.geometry import Plane
+    from pupil_gazecorr.core.geometry import Plane
+    from pupil_gazecorr.correction import GazeCorrector
 
     plane = Plane(np.array([0.0, 0.0, 600.0]), np.array([0.0, 0.0, -1.0]))
     base = GazeCorrector(cornn=identity_path).correct(540, 560, plane)

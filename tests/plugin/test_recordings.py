@@ -9,10 +9,10 @@ import shutil
 import numpy as np
 import pytest
 
-from pupil_gazecorr.camera import cloud_azimuth_elevation_deg, rays_from_cloud_angles
-from pupil_gazecorr.errors import FormatError
-from pupil_gazecorr.geometry import angular_error_deg, to_angular
-from pupil_gazecorr.recordings import ADDED_COLUMNS, correct_recording, read_export
+from pupil_gazecorr.cloud import ADDED_COLUMNS, correct_recording, read_export
+from pupil_gazecorr.core.camera import cloud_azimuth_elevation_deg, rays_from_cloud_angles
+from pupil_gazecorr.core.errors import FormatError
+from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
 
 
 def read_rows(path):
@@ -160,7 +160,7 @@ def test_malformed_files_give_a_clear_error_naming_file_row_and_column(invisible
     with pytest.raises(FormatError, match="'gaze_offset' must be two numbers"):
         read_export(ex)
     (ex / "info.json").write_text("{")
-    with pytest.raises(FormatError, match="info.json: not a readable JSON"):
+    with pytest.raises(FormatError, match="info.json: bad JSON at line 1"):
         read_export(ex)
     (ex / "info.json").unlink()
     with pytest.raises(FormatError, match="info.json: missing"):
@@ -169,7 +169,7 @@ def test_malformed_files_give_a_clear_error_naming_file_row_and_column(invisible
 
 def test_a_failed_write_leaves_no_partial_output(invisible_export, tmp_path, identity_path,
                                                  monkeypatch):
-    from pupil_gazecorr import recordings
+    from pupil_gazecorr.core import atomic
 
     out = tmp_path / "out"
     out.mkdir()
@@ -178,7 +178,7 @@ def test_a_failed_write_leaves_no_partial_output(invisible_export, tmp_path, ide
     def boom(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(recordings.os, "replace", boom)
+    monkeypatch.setattr(atomic.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
         correct_recording(invisible_export, out, cornn=identity_path, fallback_distance_mm=600.0,
                           progress=False)

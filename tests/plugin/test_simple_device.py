@@ -16,9 +16,9 @@ import pytest
 from pupil_labs.realtime_api.simple import MatchedItem, SimpleVideoFrame
 from pupil_labs.realtime_api.streaming.gaze import GazeData
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.correct import CorrectionRecord
-from pupil_gazecorr.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.correction import CorrectionRecord
 from pupil_gazecorr.simple import Device
 
 pytestmark = pytest.mark.slow
@@ -108,7 +108,7 @@ def test_a_declared_companion_offset_is_removed_before_correcting(sim, oracle_pa
 
 
 def test_profile_from_the_environment(sim, oracle_path, config_dir, monkeypatch):
-    from pupil_gazecorr.profiles import Profile, save_profile
+    from pupil_gazecorr.correction.profiles import Profile, save_profile
 
     save_profile(Profile("tester", rho_rad=(math.radians(2.0), 0.0)))
     monkeypatch.setenv("GAZECORR_PROFILE", "tester")
@@ -206,3 +206,53 @@ def test_discover_one_device_returns_the_corrected_device(oracle_path, config_di
         finally:
             for d in found:
                 d.close()
+
+
+def test_receive_corrected_gaze_returns_the_datum_and_its_record_together(sim, oracle_path,
+                                                                         config_dir):
+    dev = Device(sim.address, sim.port, cornn=oracle_path)
+    try:
+        wait_for(dev)
+        got = dev.receive_corrected_gaze(timeout_seconds=2.0)
+        assert type(got.gaze) is GazeData and isinstance(got.correction, CorrectionRecord)
+        assert (got.gaze.x, got.gaze.y) == (got.correction.x, got.correction.y)
+        assert dev.correction_for(got.gaze) is got.correction is dev.last_correction
+        # the record belongs to that very datum: an equal copy is not it
+        assert dev.correction_for(GazeData(*got.gaze)) is None
+    finally:
+        dev.close()
+
+
+def test_set_profile_corrects_with_another_wearer_from_the_next_sample(sim, oracle_path,
+                                                                      config_dir):
+    from pupil_gazecorr.correction import Profile
+
+    dev = Device(sim.address, sim.port, cornn=oracle_path)
+    try:
+        good = wait_for(dev)
+        assert gaze_error_deg(good, sim) < 0.5 and dev.profile is None
+        tracker = dev.pose_tracker
+        dev.set_profile(Profile("shifted", rho_rad=(math.radians(2.0), 0.0)))
+        assert dev.profile.name == "shifted" and dev.pose_tracker is tracker
+        assert dev.corrector.rho_rad == pytest.approx((math.radians(2.0), 0.0))
+        g = wait_for(dev)
+        assert gaze_error_deg(g, sim) > 1.0   # the new ρ is in use
+    finally:
+        dev.close()
+
+
+def test_a_stopped_world_stream_stays_stopped(sim, oracle_path, config_dir):
+    """The frame pump pulls world frames through the client's public API only while the
+    script is receiving: after ``streaming_stop()`` nothing restarts the stream behind its back."""
+    dev = Device(sim.address, sim.port, cornn=oracle_path)
+    try:
+        wait_for(dev)
+        assert dev.receive_scene_video_frame(timeout_seconds=2.0) is not None  # served as before
+        dev.streaming_stop()
+        time.sleep(0.5)
+        frames = dev.pose_tracker.n_frames
+        time.sleep(0.6)
+        assert dev.pose_tracker.n_frames == frames and not dev.is_currently_streaming
+        assert wait_for(dev) is not None     # the next gaze call starts everything again
+    finally:
+        dev.close()

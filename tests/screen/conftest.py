@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.geometry import rotation_from_rvec
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.geometry import rotation_from_rvec
 from pupil_gazecorr.screen import MarkerLayout
 from pupil_gazecorr.sim.render import pose_looking_at, render_scene
 

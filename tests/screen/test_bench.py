@@ -1,4 +1,4 @@
-"""The pose benchmark (``pupil_gazecorr.posebench``) runs and reports its keys; ``gazecorr
+"""The pose benchmark (``pupil_gazecorr.bench.pose``) runs and reports its keys; ``gazecorr
 bench`` and ``benchmarks/bench_pose.py`` both run this one (speed is never asserted here)."""
 
 from __future__ import annotations
@@ -6,7 +6,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-from pupil_gazecorr import bench, posebench
+from pupil_gazecorr import bench
+from pupil_gazecorr.bench import pose as posebench
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_pose.py"
 
@@ -33,7 +34,7 @@ def test_gazecorr_bench_measures_pose_with_the_packages_benchmark(monkeypatch):
     res = bench.bench_pose(n_frames=7)
     assert calls == [(7, 1)]
     assert res["pose_ms_p50"] == 1.0 and res["pose_bench_ref_detect_ms_p50"] == 2.0
-    assert "pupil_gazecorr.posebench" in res["pose_what"]
+    assert "pupil_gazecorr.bench.pose" in res["pose_what"]
 
 
 def test_the_checkout_script_is_a_thin_caller_of_the_package(tmp_path, capsys):

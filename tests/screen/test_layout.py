@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 from pupil_gazecorr.screen import CORNER_ROLES, MarkerLayout
 
 
@@ -76,7 +76,7 @@ def test_bad_layout_dicts_get_an_error_naming_the_key(data, message):
 def test_layout_json_errors_name_the_file_line_and_column(tmp_path):
     path = tmp_path / "bad.json"
     path.write_text('{"marker_mm": 60,\n "ids": [0, 1, 2, 3],,}')
-    with pytest.raises(FormatError, match=r"bad\.json: line 2, column"):
+    with pytest.raises(FormatError, match=r"bad\.json: bad JSON at line 2, column"):
         MarkerLayout.from_json(path)
     with pytest.raises(FormatError, match="missing.json"):
         MarkerLayout.from_json(tmp_path / "missing.json")

@@ -68,7 +68,7 @@ def test_four_markers_give_the_pose_within_half_a_percent_and_half_a_degree(
 
 
 def _markers_in_frame(camera, layout, rvec, tvec):
-    from pupil_gazecorr.geometry import rotation_from_rvec
+    from pupil_gazecorr.core.geometry import rotation_from_rvec
 
     pts = layout.marker_corners_mm() @ rotation_from_rvec(rvec).T + tvec
     inside = camera.in_image(camera.points_to_pixels(pts), margin=-8)
@@ -157,7 +157,7 @@ def test_noise_and_blur_keep_the_pose_within_one_percent_and_one_degree(
 
 
 def test_edge_refinement_beats_cornersubpix_on_the_same_frames(camera, layout, frame_at, capsys, degrade):
-    from pupil_gazecorr.geometry import rotation_from_rvec
+    from pupil_gazecorr.core.geometry import rotation_from_rvec
 
     err = {"edges": [], "subpix": []}
     for d, tilt, blur in [(450, (30, 0), 0.0), (800, (0, 40), 1.0), (1200, (20, 20), 0.0),
@@ -219,7 +219,7 @@ def test_screen_uv_helpers_invert_each_other_and_locate_the_target(camera, layou
     uv = np.array([[0.0, 0.0], [120.0, -80.0], [-250.0, 140.0]])
     pts = points_from_screen_uv(uv, pose)
     np.testing.assert_allclose(screen_uv_from_points(pts, pose), uv, atol=1e-9)
-    from pupil_gazecorr.geometry import rotation_from_rvec
+    from pupil_gazecorr.core.geometry import rotation_from_rvec
 
     truth = np.c_[uv, np.zeros(3)] @ rotation_from_rvec(rvec).T + tvec
     assert np.max(np.linalg.norm(pts - truth, axis=1)) < 2.0  # mm, at 0.7 m
@@ -306,14 +306,14 @@ def _assert_round_trip(camera, layout, pose_errors, cases):
 
 def test_a_real_units_intrinsics_from_its_scene_camera_json_work_end_to_end(
         invisible_export, layout, pose_errors):
-    from pupil_gazecorr.camera import CameraModel
+    from pupil_gazecorr.core.camera import CameraModel
 
     camera = CameraModel.from_scene_camera_json(invisible_export / "scene_camera.json")
     _assert_round_trip(camera, layout, pose_errors, [(500, (30, 0), 10), (1200, (0, 35), -20)])
 
 
 def test_a_neon_scene_camera_1600x1200_works_end_to_end(neon_calibration, layout, pose_errors):
-    from pupil_gazecorr.camera import CameraModel
+    from pupil_gazecorr.core.camera import CameraModel
 
     camera = CameraModel.from_neon_calibration(neon_calibration)
     assert (camera.width, camera.height) == (1600, 1200)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pupil_gazecorr.geometry import intersect_rays_plane, plane_from_pose, rotation_from_rvec
+from pupil_gazecorr.core.geometry import intersect_rays_plane, plane_from_pose, rotation_from_rvec
 from pupil_gazecorr.sim.render import (
     office_background,
     pose_looking_at,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pupil_gazecorr.geometry import from_angular, look_at_normal, to_angular
+from pupil_gazecorr.core.geometry import from_angular, look_at_normal, to_angular
 from training.preprocess import Samples, augment, cone_normals, split_by_location
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from pupil_gazecorr import model_contract as mc
 from pupil_gazecorr.models import BUNDLED_DIR, OnnxModel
+from pupil_gazecorr.models import contract as mc
 
 
 @pytest.mark.parametrize("folder", ["", "physics"])

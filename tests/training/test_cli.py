@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from pupil_gazecorr.data import write_dataset
+from pupil_gazecorr.core.dataset import write_dataset
 from pupil_gazecorr.models import OnnxModel
 from training.cli import main
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 from training.config import load_config, preset_names
 
 

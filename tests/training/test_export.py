@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from pupil_gazecorr import model_contract as mc
-from pupil_gazecorr.errors import ModelError
+from pupil_gazecorr.core.errors import ModelError
 from pupil_gazecorr.models import OnnxModel
+from pupil_gazecorr.models import contract as mc
 from training import export as export_mod
 from training.export import export_model, write_card
 from training.nets import GazeNet
@@ -78,7 +78,7 @@ def test_model_card_has_json_and_markdown_beside_the_model(tmp_path):
 
 
 def test_trained_on_source_says_simulated_for_any_simulated_provenance():
-    from pupil_gazecorr.data import Dataset
+    from pupil_gazecorr.core.dataset import Dataset
     from training.train import contract_source
 
     def ds(src):

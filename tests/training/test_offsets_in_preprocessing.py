@@ -1,6 +1,6 @@
 """The offsets training uses: Eq. 1–2 for the training wearer, Eq. 6 for test wearers.
 
-The formulas themselves are the Foundation's (pupil_gazecorr.offsets, tested there); these
+The formulas themselves are the Foundation's (pupil_gazecorr.core.offsets, tested there); these
 tests check that training applies them as the paper does, on hand-computed cases.
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.geometry import direction_from_angles, from_angular, to_angular
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.geometry import direction_from_angles, from_angular, to_angular
 from training.preprocess import apply_offset, prepare
 from training.protocol import ContractPair
 

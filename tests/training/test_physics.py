@@ -64,8 +64,8 @@ def test_the_exported_physics_pair_runs_in_onnxruntime_and_beats_baseline(robot_
 
 
 def test_per_sample_uncertainty_is_calibrated_on_held_out_fixations(fitted, desk_few):
-    from pupil_gazecorr.evaluate import calibration_mask
-    from pupil_gazecorr.geometry import angular_error_deg
+    from pupil_gazecorr.core.geometry import angular_error_deg
+    from pupil_gazecorr.evaluation import calibration_mask
 
     geom, _, _ = fitted
     ds, _ = desk_few

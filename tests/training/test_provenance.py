@@ -12,8 +12,8 @@ import json
 import onnx
 import pytest
 
-from pupil_gazecorr.data import Dataset
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.dataset import Dataset
+from pupil_gazecorr.core.errors import GazeCorrError
 from training.train import contract_source
 
 

@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.errors import GazeCorrError
 from training.train import build_data, load_trained, train_model
 
 

@@ -15,7 +15,7 @@ from calibration_wizard.plan import QUICK_CAL_FRACTIONS, QUICK_VAL_FRACTIONS
 from calibration_wizard.screen_geometry import ScreenGeometry
 from calibration_wizard.session import WizardConfig
 from calibration_wizard.source import screen_point
-from pupil_gazecorr.geometry import from_angular, intersect_rays_plane, to_angular
+from pupil_gazecorr.core.geometry import from_angular, intersect_rays_plane, to_angular
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 
 
@@ -116,8 +116,8 @@ def wizard_models(model_dir, oracle_models) -> Models:
     output includes the training offset ρ₀ (metadata ``gazecorr.training_offset_rad``);
     the oracle's training wearer is bias-free with ρ₀ = 0.
     """
-    from pupil_gazecorr import model_contract as mc
     from pupil_gazecorr import models
+    from pupil_gazecorr.models import contract as mc
     from pupil_gazecorr.sim.protocols import robot_wearer
 
     if model_dir is not None:

@@ -11,8 +11,8 @@ import pytest
 from calibration_wizard import cli
 from calibration_wizard.session import WizardSession
 from calibration_wizard.source import ForwardModelSource
-from pupil_gazecorr.camera import CameraModel
-from pupil_gazecorr.profiles import load_profile
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.correction.profiles import load_profile
 from pupil_gazecorr.sim.model import DeviceModel, Wearer
 from pupil_gazecorr.simple import check_profile_intrinsics
 

@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from calibration_wizard.journal import read_journal
-from pupil_gazecorr.profiles import load_profile
+from pupil_gazecorr.correction.profiles import load_profile
 from pupil_gazecorr.sim.model import DeviceModel
 
 pytestmark = [pytest.mark.slow, pytest.mark.browser]

@@ -12,7 +12,7 @@ from calibration_wizard.screen_geometry import (
     load_screen,
     save_screen,
 )
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.errors import FormatError
 
 
 def test_a_card_matched_on_screen_gives_the_scale():
@@ -44,7 +44,7 @@ def test_screens_are_saved_per_key_in_the_config_dir(tmp_path, monkeypatch):
 
 def test_a_corrupt_screens_file_names_itself(tmp_path):
     (tmp_path / "screens.json").write_text('{"screens": {"s": {"width_px": 1}')
-    with pytest.raises(FormatError, match="screens.json: line 1"):
+    with pytest.raises(FormatError, match=r"screens\.json: bad JSON at line 1"):
         load_screen("s", tmp_path)
     (tmp_path / "screens.json").write_text('{"screens": {"s": {"width_px": 1}}}')
     with pytest.raises(FormatError, match=r"screens\.s"):

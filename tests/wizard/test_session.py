@@ -17,8 +17,8 @@ import pytest
 from calibration_wizard.journal import read_journal
 from calibration_wizard.session import WizardSession
 from calibration_wizard.source import DeviceLost, ForwardModelSource
-from pupil_gazecorr.errors import FormatError
-from pupil_gazecorr.profiles import load_profile
+from pupil_gazecorr.core.errors import FormatError
+from pupil_gazecorr.correction.profiles import load_profile
 from pupil_gazecorr.sim.model import DeviceModel, Wearer
 
 BIAS = (1.5, -0.8)

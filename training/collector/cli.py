@@ -9,22 +9,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from pupil_gazecorr.errors import FormatError
+    from pupil_gazecorr.core.atomic import read_json
+    from pupil_gazecorr.core.errors import FormatError
 
     from .plan import describe, draw, make_plan, save_plan
 
     cfg: dict = {}
     if args.config:
-        try:
-            cfg = json.loads(Path(args.config).read_text())
-        except json.JSONDecodeError as exc:
-            raise FormatError(f"{args.config}: not JSON (line {exc.lineno}: {exc.msg})") from None
+        cfg = read_json(args.config)
     if args.rig:
-        rig = json.loads(Path(args.rig).read_text())
+        rig = read_json(args.rig)
         cfg["rig"] = rig.get("rig", rig)
     plan = make_plan(cfg, where=args.config or "default grid config")
     print(describe(plan))
@@ -40,8 +37,8 @@ def _plan(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    from pupil_gazecorr.camera import CameraModel
-    from pupil_gazecorr.errors import FormatError
+    from pupil_gazecorr.core.camera import CameraModel
+    from pupil_gazecorr.core.errors import FormatError
     from pupil_gazecorr.screen import MarkerLayout
 
     from .display import HttpTargetDisplay
@@ -169,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from pupil_gazecorr.errors import GazeCorrError
+    from pupil_gazecorr.core.errors import GazeCorrError
 
     from .robot import RobotUnavailable
 

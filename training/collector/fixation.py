@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pupil_gazecorr.camera import CameraModel
+from pupil_gazecorr.core.camera import CameraModel
 from pupil_gazecorr.screen import MarkerLayout, estimate_pose
 
 
@@ -102,7 +102,7 @@ class RealtimeRecorder:
         if not rv:
             return "screen markers not detected in any scene frame"
         rvec, tvec = np.mean(rv, axis=0), np.mean(tv, axis=0)
-        from pupil_gazecorr.geometry import plane_from_pose, rotation_from_rvec
+        from pupil_gazecorr.core.geometry import plane_from_pose, rotation_from_rvec
 
         rot = rotation_from_rvec(rvec)
         target = rot @ np.array([u_mm, v_mm, 0.0]) + tvec

@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pupil_gazecorr.data import write_json_atomic
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.atomic import atomic_write_json, read_json
+from pupil_gazecorr.core.errors import FormatError
 
 from . import kinematics as kin
 
@@ -57,13 +57,8 @@ def residuals(rig: kin.Rig, T_base_tcp, T_cam_screen) -> dict:
 def read_pairs(path: str | Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Pose pairs from a JSON list of ``{"robot_pose": [6] (m, rad), "screen_rvec": [3],
     "screen_tvec_mm": [3]}``; FormatError names the entry and field."""
-    import json
-
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: cannot read pose pairs ({exc})") from None
+    data = read_json(path, object_only=False)
     tb, tc = [], []
     for i, e in enumerate(data if isinstance(data, list) else data.get("pairs", [])):
         try:
@@ -79,5 +74,5 @@ def read_pairs(path: str | Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 def save_rig(path: str | Path, rig: kin.Rig, res: dict) -> Path:
-    write_json_atomic(path, {"schema": "gazecorr.collector.rig/1", "rig": rig.to_dict(), "residuals": res})
+    atomic_write_json(path, {"schema": "gazecorr.collector.rig/1", "rig": rig.to_dict(), "residuals": res})
     return Path(path)

@@ -1,27 +1,23 @@
 """Nothing lost: the collector's append-only journal and its atomically replaced manifest.
 
-``<out>/collector/journal.jsonl`` gets one line per finished waypoint (committed rows or a
-failure), written with ``flush`` + ``fsync`` before the robot moves on. A line cut short by
-a kill is detected (it does not parse or lacks its checksum) and dropped on resume, so
-that waypoint is simply done again. ``manifest.json`` (temp + ``os.replace``) says which
-plan the run belongs to; ``--resume`` refuses a different plan.
+``<out>/collector/journal.jsonl`` is :class:`pupil_gazecorr.core.journal.Journal` with this
+policy: no header line, one record per finished waypoint (committed rows or a failure)
+carrying its ``sha`` checksum, flushed and ``fsync``-ed before the robot moves on, not
+strict. On resume, a line cut short by a kill or failing its checksum is dropped and cut
+off the file together with everything after it (:attr:`Journal.dropped_partial`), so that
+waypoint is simply done again. ``manifest.json`` (temp + ``os.replace``) says which plan
+the run belongs to; ``--resume`` refuses a different plan.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import time
 from pathlib import Path
 
-from pupil_gazecorr.data import write_json_atomic
-from pupil_gazecorr.errors import FormatError
-
-
-def _checksum(entry: dict) -> str:
-    body = {k: v for k, v in entry.items() if k != "sha"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+from pupil_gazecorr.core import journal as _core
+from pupil_gazecorr.core.atomic import atomic_write_json, read_json
+from pupil_gazecorr.core.errors import FormatError
 
 
 class Journal:
@@ -41,51 +37,23 @@ class Journal:
         self.manifest_path = self.dir / "manifest.json"
         self.events_path = self.dir / "events.log"
         self.plan = plan
-        self.entries: dict[int, dict] = {}
-        self.dropped_partial = False
         if self.manifest_path.exists():
             if not resume:
                 raise FormatError(f"{self.out}: a collection run already exists here; "
                                   "pass --resume to continue it or choose another folder")
-            manifest = json.loads(self.manifest_path.read_text())
+            manifest = read_json(self.manifest_path)
             if manifest.get("plan_hash") != plan["hash"]:
-                used = manifest.get("plan_hash", "?")[:12]
+                used = str(manifest.get("plan_hash", "?"))[:12]
                 raise FormatError(f"{self.manifest_path}: this run used plan {used}, not "
                                   f"{plan['hash'][:12]}: the plan changed; resume refused")
-            self._load()
         elif self.path.exists():
             raise FormatError(f"{self.out}: journal without manifest; cannot continue safely "
                               "(move it away or choose another folder)")
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self._journal = _core.Journal(self.path, None, with_checksum=True, strict=False,
+                                      fsync=True)
+        self.entries: dict[int, dict] = {int(e["waypoint"]): e for e in self._journal.records}
+        self.dropped_partial = self._journal.dropped_tail
         self.write_manifest("running")
-
-    def _load(self) -> None:
-        if not self.path.exists():
-            return
-        data = self.path.read_bytes()
-        good_end = 0
-        pos = 0
-        for raw in data.split(b"\n"):
-            end = pos + len(raw) + 1
-            if end > len(data):  # no newline: the write was cut
-                break
-            try:
-                entry = json.loads(raw)
-                ok = entry.get("sha") == _checksum(entry)
-            except json.JSONDecodeError:
-                ok = False
-            if not ok:
-                break
-            self.entries[int(entry["waypoint"])] = entry
-            good_end = end
-            pos = end
-        if good_end < len(data):
-            # a torn last line from a killed run: cut it off so appends stay well-formed
-            with open(self.path, "r+b") as f:
-                f.truncate(good_end)
-                f.flush()
-                os.fsync(f.fileno())
-            self.dropped_partial = True
 
     def done(self, waypoint_id: int, retry_failed: bool = False) -> bool:
         e = self.entries.get(waypoint_id)
@@ -96,12 +64,7 @@ class Journal:
         """Append one finished waypoint and fsync it; then update the manifest."""
         entry = {"waypoint": int(waypoint_id), "status": status, "time": time.time(),
                  "rows": rows or [], "reason": reason}
-        entry["sha"] = _checksum(entry)
-        line = (json.dumps(entry, sort_keys=True) + "\n").encode()
-        with open(self.path, "ab") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        entry = self._journal.append(entry)
         self.entries[int(waypoint_id)] = entry
         self.write_manifest("running")
 
@@ -124,5 +87,5 @@ class Journal:
                 "n_failed": len(failed), "failed": failed}
 
     def write_manifest(self, status: str, **extra) -> None:
-        write_json_atomic(self.manifest_path, {"plan_hash": self.plan["hash"], "status": status,
+        atomic_write_json(self.manifest_path, {"plan_hash": self.plan["hash"], "status": status,
                                                "updated": time.time(), **self.summary(), **extra})

@@ -18,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pupil_gazecorr.atomic import atomic_open
-from pupil_gazecorr.data import write_json_atomic
-from pupil_gazecorr.errors import FormatError
+from pupil_gazecorr.core.atomic import atomic_open, atomic_write_json, read_json
+from pupil_gazecorr.core.errors import FormatError
 
 from . import kinematics as kin
 
@@ -261,19 +260,14 @@ def save_plan(plan: dict, path: str | Path) -> Path:
                           f"is unsafe ({p['reason']}); change the box, spacing or rig")
     if not plan["waypoints"]:
         raise FormatError("plan not written: no reachable waypoint")
-    write_json_atomic(path, plan)
+    atomic_write_json(path, plan)
     return Path(path)
 
 
 def load_plan(path: str | Path) -> dict:
     """Read and check a plan file; FormatError names the file and what is wrong."""
     path = Path(path)
-    try:
-        plan = json.loads(path.read_text())
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{path}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    plan = read_json(path, missing="cannot be read (No such file or directory)", object_only=False)
     if not isinstance(plan, dict) or plan.get("schema") != PLAN_SCHEMA:
         raise FormatError(f"{path}: not a collection plan (schema {PLAN_SCHEMA!r} expected)")
     for key in ("config", "waypoints", "hash"):

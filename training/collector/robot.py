@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pupil_gazecorr.errors import GazeCorrError
+from pupil_gazecorr.core.errors import GazeCorrError
 
 from . import kinematics as kin
 

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from pupil_gazecorr.data import write_dataset
+from pupil_gazecorr.core.dataset import write_dataset
 from pupil_gazecorr.screen import MarkerLayout
 
 from . import kinematics as kin

@@ -1,0 +1,46 @@
+"""``gazecorr bench``: measure correction and pose speed against references."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..core.atomic import atomic_write_json
+from .suite import run_bench
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", dest="json_out", help="write the results as JSON here")
+    parser.add_argument("--model", help="CorNN .onnx (default: the bundled one)")
+    parser.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    parser.add_argument("--no-pose", action="store_true", help="skip the marker/pose benchmark")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    res = run_bench(args.model, quick=args.quick, pose=not args.no_pose)
+    ok = res["meets_target"]
+
+    def mark(key):
+        return {True: "ok", False: "MISSED", None: "n/a"}[ok.get(key)]
+
+    print(f"per sample: correct p50 {res['correct_us_p50']:.1f} µs, p99 {res['correct_us_p99']:.1f} µs; "
+          f"bare onnxruntime p50 {res['onnx_us_p50']:.1f} µs → ratio "
+          f"{res['correct_over_onnx_p50']:.2f} (≤ 1.5: {mark('correct_over_onnx_p50')}; "
+          f"p99 ≤ 1 ms: {mark('correct_us_p99')})")
+    print(f"batch: {res['batch_per_s']:.0f}/s vs bare onnxruntime {res['onnx_batch_per_s']:.0f}/s → "
+          f"ratio {res['batch_over_onnx']:.2f} (≥ 0.8: {mark('batch_over_onnx')})")
+    if "pose_ms_p50" in res:
+        ref = res["pose_bench_ref_detect_ms_p50"]
+        print(f"pose: {res['pose_ms_p50']:.2f} ms p50 per frame wall (≤ 10: {mark('pose_ms_p50')}), "
+              f"thread CPU {res['pose_cpu_ms_p50']:.2f} ms ({mark('pose_cpu_ms_p50')}); plain OpenCV "
+              f"detection {ref:.2f} ms → ratio {res['pose_to_ref_ratio_p50']:.2f}; {res['pose_what']}")
+    else:
+        print("pose: not measured (--no-pose)")
+    load = res["machine"].get("load_avg_1m")
+    if load is not None:
+        print(f"machine load average {load:.1f} on {res['machine']['cpu_count']} cores "
+              f"(wall-clock numbers include other processes' load)")
+    if args.json_out:
+        atomic_write_json(args.json_out, res)
+        print(f"wrote {args.json_out}")
+    return 0

@@ -1,0 +1,122 @@
+"""The correction's speed against bare onnxruntime on the same model, in the same run.
+
+Per sample, :meth:`GazeCorrector.correct` (cached pose, bundled CorNN) and a bare
+``session.run`` on one prepared (1, 6) float32 row are timed interleaved (sample by
+sample) so that machine load hits both alike; the batch path against bare onnxruntime
+on the same (N, 6) inputs, in thread CPU time, best of repeats.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..core.camera import CameraModel
+from ..core.geometry import rotation_from_rvec
+from ..correction.corrector import GazeCorrector, ModelSource
+from ..correction.planes import plane_context
+from ..models.loading import load_model
+from ..screen.pose import KnownPose
+from ..sim.model import DeviceModel, Wearer, simulate_gaze_pixels
+from ..sim.render import pose_looking_at
+
+
+def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int = 10000,
+                  batch_repeats: int = 7, seed: int = 0,
+                  rho_deg: tuple[float, float] = (1.0, -0.5)) -> dict:
+    """Per-sample and batch correction against bare onnxruntime on the same model.
+
+    ``rho_deg``: the wearer offset in use (a calibrated wearer's, the usual case; ρ = 0
+    skips two tangents per sample).
+    """
+    cornn = load_model(model, "cornn")
+    cam = CameraModel.invisible_default()
+    rvec, tvec = pose_looking_at(600.0, (15.0, 10.0))
+
+    pose = KnownPose(rvec, tvec)  # a trusted pose: the pose step is measured on its own
+    corr = GazeCorrector(cam, cornn=cornn, rho_rad=tuple(math.radians(v) for v in rho_deg))
+    rng = np.random.default_rng(seed)
+    n_all = max(n_samples, batch)
+    uv = rng.uniform([-250, -140], [250, 140], size=(n_all, 2))
+    targets = np.concatenate([uv, np.zeros((n_all, 1))], 1) @ rotation_from_rvec(rvec).T + tvec
+    px = simulate_gaze_pixels(targets, 0.0, DeviceModel(), Wearer(noise_deg=0.2), rng)
+    now = time.time_ns()
+    corr.update_pose(pose, now)
+
+    sess = cornn.session
+    in_name, out_names = sess.get_inputs()[0].name, [sess.get_outputs()[0].name]
+    xs, ys = px[:n_samples, 0].tolist(), px[:n_samples, 1].tolist()
+    plane_n = plane_context(pose, float(cam.camera_matrix[0, 0]))
+    one = np.array([[plane_n.nx, plane_n.ny, plane_n.nz, 0.1, 0.05, 600.0]], np.float32)
+    perf = time.perf_counter
+    for k in range(300):  # warm-up both paths
+        corr.correct(xs[k % n_samples], ys[k % n_samples], timestamp_ns=now)
+        sess.run(out_names, {in_name: one})
+    t_corr = np.empty(n_samples)
+    t_onnx = np.empty(n_samples)
+    c_corr = np.empty(n_samples)
+    statuses: dict[str, int] = {}
+    cpu = time.thread_time
+    for k in range(n_samples):
+        c0 = cpu()
+        t0 = perf()
+        rec = corr.correct(xs[k], ys[k], timestamp_ns=now)
+        t1 = perf()
+        c1 = cpu()
+        sess.run(out_names, {in_name: one})
+        t2 = perf()
+        t_corr[k], t_onnx[k], c_corr[k] = t1 - t0, t2 - t1, c1 - c0
+        statuses[rec.status] = statuses.get(rec.status, 0) + 1
+    t_corr *= 1e6
+    t_onnx *= 1e6
+    c_corr *= 1e6
+
+    pb = px[:batch]
+    # The bare reference runs on exactly the inputs the pipeline gives the model
+    # (onnxruntime's time depends a little on the values).
+    captured: dict[str, np.ndarray] = {}
+
+    def capture(x):
+        captured["x"] = np.array(x, dtype=np.float32)
+        return cornn(x)
+
+    corr.cornn = capture
+    corr.correct_batch(pb, pose)
+    corr.cornn = cornn
+    x6 = captured["x"]
+    corr.correct_batch(pb[:100], pose)
+    sess.run(out_names, {in_name: x6[:100]})
+    # Batch calls last tens of ms: on a shared machine the scheduler preempts them, so
+    # they are timed in this thread's CPU time (onnxruntime with one intra-op thread runs
+    # in the calling thread), best of the repeats, interleaved.
+    tb, to = [], []
+    for _ in range(batch_repeats):
+        t0 = cpu()
+        corr.correct_batch(pb, pose)
+        t1 = cpu()
+        sess.run(out_names, {in_name: x6})
+        t2 = cpu()
+        tb.append(t1 - t0)
+        to.append(t2 - t1)
+    res = {
+        "correct_us_p50": float(np.percentile(t_corr, 50)),
+        "correct_us_p99": float(np.percentile(t_corr, 99)),
+        "correct_us_p99_cpu": float(np.percentile(c_corr, 99)),
+        "onnx_us_p50": float(np.percentile(t_onnx, 50)),
+        "onnx_us_p99": float(np.percentile(t_onnx, 99)),
+        "batch_per_s": batch / min(tb),
+        "onnx_batch_per_s": batch / min(to),
+        "per_sample_n": n_samples, "batch_n": batch, "batch_repeats": batch_repeats,
+        "rho_deg": list(rho_deg),
+        "timing": "per sample: wall clock (perf_counter), correct() and a bare session.run on "
+                  "one prepared row interleaved; *_cpu: this thread's CPU time; batch: thread "
+                  "CPU time, best of repeats, interleaved, same inputs to the model",
+        "per_sample_statuses": statuses,
+        "model": cornn.identity(),
+    }
+    res["correct_over_onnx_p50"] = res["correct_us_p50"] / res["onnx_us_p50"]
+    res["overhead_us_p50"] = res["correct_us_p50"] - res["onnx_us_p50"]
+    res["batch_over_onnx"] = res["batch_per_s"] / res["onnx_batch_per_s"]
+    return res

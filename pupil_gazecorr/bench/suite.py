@@ -1,0 +1,63 @@
+"""The plugin's speed, as ratios against references measured in the same run (``gazecorr bench``).
+
+Measures, on this machine, single-threaded:
+
+- ``correct_us_p50`` / ``correct_us_p99``: one :meth:`GazeCorrector.correct` call (cached
+  pose, bundled CorNN), µs;
+- ``onnx_us_p50`` / ``onnx_us_p99``: one bare onnxruntime ``session.run`` of the same model
+  on one prepared (1, 6) float32 row, µs — the reference. The two are timed interleaved
+  (sample by sample) so that machine load hits both alike;
+- ``batch_per_s``: :meth:`GazeCorrector.correct_batch` throughput (samples/s) and
+  ``onnx_batch_per_s``: bare onnxruntime on the same (N, 6) model inputs (best of repeats,
+  interleaved, in thread CPU time so that other processes' load does not count);
+- ``correct_us_p99_cpu``: the per-sample p99 in thread CPU time (wall-clock p99 on a shared
+  machine mostly measures the scheduler);
+- ``pose_ms_p50``: marker detection + pose (``screen.estimate_pose``) per 1088 × 1080 frame
+  rendered by the simulator at 0.45–1.5 m and tilts up to 45°, OpenCV on one thread, with
+  its reference (plain OpenCV detection, ``pose_bench_ref_detect_ms_p50``) — the package's
+  :mod:`pupil_gazecorr.bench.pose`, so an installed package and a checkout measure the same.
+
+Ratios and targets (issue 4): ``correct_over_onnx_p50`` ≤ 1.5, ``correct_us_p99`` ≤ 1000,
+``batch_over_onnx`` ≥ 0.8, ``pose_ms_p50`` ≤ 10.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+from typing import Any
+
+from ..correction.corrector import ModelSource
+from .correct import bench_correct
+from .pose import bench_pose
+
+TARGETS = {"correct_over_onnx_p50": ("<=", 1.5), "correct_us_p99": ("<=", 1000.0),
+           "correct_us_p99_cpu": ("<=", 1000.0), "batch_over_onnx": (">=", 0.8),
+           "pose_ms_p50": ("<=", 10.0), "pose_cpu_ms_p50": ("<=", 10.0)}
+
+
+def run_bench(model: ModelSource = None, quick: bool = False, pose: bool = True) -> dict:
+    """All measurements, the ratios, and whether each target is met."""
+    out: dict[str, Any] = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "load_avg_1m": os.getloadavg()[0] if hasattr(os, "getloadavg") else None},
+        "when_unix_s": time.time(),
+    }
+    n = 1000 if quick else 5000
+    out.update(bench_correct(model, n_samples=n, batch=5000 if quick else 10000,
+                             batch_repeats=3 if quick else 7))
+    if pose:
+        out.update(bench_pose(n_frames=32 if quick else 200))
+    checks = {}
+    for key, (op, limit) in TARGETS.items():
+        v = out.get(key)
+        if v is None or not math.isfinite(v):
+            checks[key] = None
+        else:
+            checks[key] = bool(v <= limit) if op == "<=" else bool(v >= limit)
+    out["targets"] = {k: f"{op} {lim}" for k, (op, lim) in TARGETS.items()}
+    out["meets_target"] = checks
+    return out

@@ -1,0 +1,571 @@
+"""The correction pipeline (DESIGN §4): gaze pixel + screen plane + profile → corrected gaze.
+
+Per sample::
+
+    pixel → undistort → ray → ∩ plane = g → ġ = (θ, φ, d) → ġ + ρ → re-project onto the
+    plane (paper Eq. 3) = ġ' → CorNN(n, ġ') = ṫ → 3D on the plane → distorted pixel, screen mm
+
+Two forms share one geometry: :meth:`GazeCorrector.correct` (one sample, pure-Python
+float maths around one onnxruntime call, for the streaming path: it never raises on a bad
+sample, it returns a status) and :meth:`GazeCorrector.correct_batch` (vectorised numpy,
+one onnxruntime call for all samples). Pixels ↔ rays go through :mod:`.undistort`.
+
+Statuses (:class:`~.records.CorrectionStatus`)
+----------------------------------------------
+``corrected``       pose younger than ``fresh_s`` (or given with the sample)
+``stale_pose``      corrected with the last pose, older than ``fresh_s`` but within ``max_age_s``
+``fallback_plane``  no usable pose: corrected with the configured ``fallback`` plane
+``no_screen``       no usable pose and no fallback: raw gaze passed through
+``not_worn``        the glasses are not worn: raw gaze passed through
+``invalid_gaze``    NaN or outside the image: raw values passed through
+``off_plane``       the gaze ray misses the plane (parallel or behind): raw passed through
+
+The pose age policy lives here and only here: the live paths age the tracker's latest
+pose against each sample's time; :meth:`GazeCorrector.correct_batch` with
+``pose_timestamps_ns`` ages the poses it is given (offline correction).
+
+Uncertainty (``uncertainty_deg``)
+---------------------------------
+An estimate of the corrected gaze's angular error SD, not a measured error:
+``hypot(model_sd, pose_sd, profile_sd)`` where ``model_sd`` is the RMS angular error the
+model's card states for its evaluation data (``OnnxModel.residual_sd_deg``; NaN when the
+card gives none), ``pose_sd`` propagates the screen pose's depth uncertainty
+(``position_sd_mm``, else one derived from its reprojection error, else 0) through the
+parallax of the nominal eye offset, ≈ 65 mm · σ_d / d² (:mod:`.planes`), and
+``profile_sd`` is the SD the wearer profile's validation measured (0 if none).
+
+Thread safety: one corrector may be used from several threads (the model's per-sample
+buffers are locked; the tracker replaces its pose in one assignment), but calls serialise
+on the model. ρ is fixed for a corrector's life: :meth:`GazeCorrector.with_profile` makes
+another one that shares the table, the model and the tracker.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from typing import cast
+
+import numpy as np
+import numpy.typing as npt
+
+from ..core.camera import CameraModel
+from ..core.geometry import Plane
+from ..models.loading import OnnxModel, load_model
+from ..screen.layout import MarkerLayout
+from ..screen.pose import PoseLike, pose_usable
+from ..screen.tracker import ScreenTracker
+from .planes import PlaneContext, PlaneSource, plane_context
+from .profiles import Profile
+from .records import RECORD_DTYPE, CorrectionRecord, CorrectionStatus, raw_record
+from .undistort import LUT_PAD, LUT_STEP, LensTable
+
+FloatArray = npt.NDArray[np.float64]
+#: A CorNN as a function of contract arrays: (N, 6) → (N, 3) (an analytic oracle in tests).
+ContractFn = Callable[[npt.NDArray[np.float32]], npt.ArrayLike]
+#: Where a CorNN comes from: a file, a loaded model, a contract function, or the bundled one.
+ModelSource = str | os.PathLike[str] | OnnxModel | ContractFn | None
+#: What ``correct_batch`` takes as its planes: one for all, N arrays, or one per sample.
+BatchPlanes = PlaneSource | Sequence[PlaneSource | None] | None
+
+S = CorrectionStatus
+_NAN = float("nan")
+
+
+def _is_per_sample(planes: object, n: int) -> bool:
+    """Whether ``planes`` is a sequence of N per-sample poses/planes (vs one pose)."""
+    if not isinstance(planes, (list, tuple)) or isinstance(planes, (Plane, PoseLike)) \
+            or len(planes) != n:
+        return False  # (a Plane and a pose are NamedTuples: tuples, but one plane)
+    return all(p is None or isinstance(p, (Plane, PoseLike)) for p in planes)
+
+
+class GazeCorrector:
+    """Corrects gaze pixels against a screen plane with CorNN and a wearer offset ρ.
+
+    Parameters
+    ----------
+    camera : CameraModel, optional
+        The unit's scene camera (default: the Invisible defaults).
+    cornn : path, OnnxModel or callable, optional
+        The CorNN; ``None`` loads the bundled one. Any callable mapping (N, 6) → (N, 3)
+        with the contract's units is accepted (tests pass an analytic oracle this way).
+    calnn : path or OnnxModel, optional
+        Kept for callers that derive ρ here; not used per sample.
+    profile : Profile, optional
+        The wearer profile; its ``rho_rad`` is added before re-projection. Default ρ = 0.
+    layout : MarkerLayout, optional
+        The screen's marker layout; stored for the callers that detect poses.
+    fallback : Plane or pose, optional
+        The plane to use when no fresh pose is known (status ``fallback_plane``).
+    fresh_s, max_age_s : float
+        Pose age limits for ``corrected`` and ``stale_pose`` (seconds).
+    rho_rad : (float, float), optional
+        ρ directly, overriding the profile's.
+    tracker : ScreenTracker, optional
+        Where the latest screen pose is kept (default: a tracker of its own); the drop-in
+        shares one with its background pose estimation.
+
+    Examples
+    --------
+    >>> corr = GazeCorrector(CameraModel.invisible_default())      # doctest: +SKIP
+    >>> corr.update_pose(pose, timestamp_ns=frame_ts)                # doctest: +SKIP
+    >>> rec = corr.correct(612.0, 540.0, timestamp_ns=gaze_ts)       # doctest: +SKIP
+    >>> rec.status, rec.x, rec.y                                     # doctest: +SKIP
+    """
+
+    def __init__(self, camera: CameraModel | None = None, cornn: ModelSource = None,
+                 calnn: str | os.PathLike[str] | OnnxModel | None = None,
+                 profile: Profile | None = None, layout: MarkerLayout | None = None,
+                 fallback: PlaneSource | None = None, fresh_s: float = 0.2,
+                 max_age_s: float = 1.0, rho_rad: tuple[float, float] | None = None,
+                 tracker: ScreenTracker | None = None) -> None:
+        self.camera = camera or CameraModel.invisible_default()
+        self.cornn: OnnxModel | ContractFn
+        if cornn is None or isinstance(cornn, (str, os.PathLike, OnnxModel)):
+            self.cornn = load_model(cornn, "cornn")
+        elif callable(cornn):
+            self.cornn = cornn
+        else:
+            raise TypeError(f"cornn must be a path, an OnnxModel or a callable, got {type(cornn)!r}")
+        self.calnn = None if calnn is None else load_model(calnn, "calnn")
+        self.layout = layout
+        self.fresh_ns = int(fresh_s * 1e9)
+        self.max_age_ns = int(max_age_s * 1e9)
+        self.tracker = tracker if tracker is not None else ScreenTracker(
+            self.camera, layout, max_age_s=max_age_s)
+        self._run_one = self.cornn.run_one if isinstance(self.cornn, OnnxModel) else None
+        sd = self.cornn.residual_sd_deg() if isinstance(self.cornn, OnnxModel) else None
+        self.model_sd_deg = _NAN if sd is None else float(sd)
+        self.lens = LensTable(self.camera)
+        self.fallback = fallback
+        self._fallback = None if fallback is None else self._ctx(fallback)
+        # one-entry caches of prepared planes: callers often repeat a pose
+        self._tracked: tuple[object, PlaneContext | None] = (None, None)
+        self._adhoc: tuple[object, PlaneContext | None] = (None, None)
+        self._set_profile(profile, rho_rad)
+
+    def _set_profile(self, profile: Profile | None, rho_rad: tuple[float, float] | None) -> None:
+        self.profile = profile
+        if rho_rad is None:
+            rho_rad = profile.rho_rad if profile is not None else (0.0, 0.0)
+        self._rho = (float(rho_rad[0]), float(rho_rad[1]))
+        psd = profile.validation_sd_deg if profile is not None else None
+        self.profile_sd_deg = float(psd) if psd is not None and math.isfinite(psd) else 0.0
+        self._fast = self._make_fast()
+
+    def with_profile(self, profile: Profile | None, rho_rad: tuple[float, float] | None = None
+                     ) -> GazeCorrector:
+        """The same corrector (camera, model, table, tracker, fallback) for another wearer.
+
+        ``rho_rad`` overrides the profile's ρ (as in the constructor).
+        """
+        other = copy.copy(self)
+        other._set_profile(profile, rho_rad)
+        return other
+
+    def with_rho(self, rho_rad: tuple[float, float]) -> GazeCorrector:
+        """The same corrector with another ρ (and this one's profile otherwise)."""
+        return self.with_profile(self.profile, rho_rad)
+
+    @property
+    def rho_rad(self) -> tuple[float, float]:
+        """The wearer offset ρ (θ, φ) in radians added before re-projection."""
+        return self._rho
+
+    # --- poses --------------------------------------------------------------------------
+    def _ctx(self, pose: PlaneSource) -> PlaneContext:
+        return plane_context(pose, float(self.camera.camera_matrix[0, 0]))
+
+    def update_pose(self, pose: PoseLike | Plane | None, timestamp_ns: int | None = None) -> None:
+        """Give the tracker the latest screen pose (or plane) and the time of its frame.
+
+        ``None`` or a refused pose is ignored (a frame without a screen does not erase the
+        last pose: its age decides). Timestamps are Unix ns like the gaze samples' (default:
+        now).
+        """
+        if not pose_usable(pose):
+            return
+        self.tracker.update(pose, time.time_ns() if timestamp_ns is None else int(timestamp_ns))
+
+    @property
+    def last_pose(self) -> tuple[PoseLike | Plane | None, int | None]:
+        """(pose, timestamp_ns) of the tracker's latest pose."""
+        return self.tracker.current
+
+    def _tracked_ctx(self) -> tuple[PlaneContext | None, int | None]:
+        """The tracker's pose, prepared (cached by identity), and its time."""
+        pose, ts = self.tracker.current
+        if pose is None:
+            return None, None
+        obj, ctx = self._tracked
+        if obj is not pose:
+            ctx = self._ctx(pose) if pose_usable(pose) else None
+            self._tracked = (pose, ctx)
+        return ctx, ts
+
+    def _adhoc_ctx(self, pose: object) -> PlaneContext | None:
+        obj, ctx = self._adhoc
+        if obj is not pose:
+            ctx = self._ctx(pose) if pose_usable(pose) else None  # type: ignore[arg-type]
+            self._adhoc = (pose, ctx)
+        return ctx
+
+    def _select(self, pose: object, ts: int | None) -> tuple[PlaneContext | None, CorrectionStatus]:
+        if pose is not None:
+            ctx = self._adhoc_ctx(pose)
+            if ctx is not None:
+                return ctx, S.CORRECTED
+            # a refused pose for this sample: as if none was given (tracked pose, fallback)
+        cctx, cts = self._tracked_ctx()
+        if cctx is not None and cts is not None:
+            age = (time.time_ns() if ts is None else ts) - cts
+            if age <= self.fresh_ns:
+                return cctx, S.CORRECTED
+            if age <= self.max_age_ns:
+                return cctx, S.STALE_POSE
+        if self._fallback is not None:
+            return self._fallback, S.FALLBACK_PLANE
+        return None, S.NO_SCREEN
+
+    # --- per sample ---------------------------------------------------------------------
+    def _raw(self, x: float, y: float, status: CorrectionStatus, ts: int | None,
+             angles: bool = True) -> CorrectionRecord:
+        if angles:
+            xn, yn = self.lens.undistort_one(x, y)
+            return raw_record(x, y, status, ts, math.atan(xn), math.atan(yn))
+        return raw_record(x, y, status, ts)
+
+    def correct(self, x_px: float, y_px: float, pose: PoseLike | Plane | None = None,
+                worn: bool = True, timestamp_ns: int | None = None) -> CorrectionRecord:
+        """Correct one gaze sample; never raises on a bad sample (see statuses).
+
+        Parameters
+        ----------
+        x_px, y_px : float
+            Gaze pixel in the distorted scene image.
+        pose : screen pose, Plane or None
+            The plane for this sample; ``None`` uses the tracker's pose subject to its age,
+            then the fallback.
+        worn : bool
+            The device's worn flag.
+        timestamp_ns : int, optional
+            The sample's Unix time (ns), to age the tracker's pose (default: now).
+        """
+        try:
+            x = float(x_px)
+            y = float(y_px)
+        except (TypeError, ValueError):
+            return raw_record(_NAN, _NAN, S.INVALID_GAZE, timestamp_ns)
+        inside = math.isfinite(x) and math.isfinite(y) and self.lens.inside(x, y)
+        if not worn:
+            return self._raw(x, y, S.NOT_WORN, timestamp_ns, inside)
+        if not inside:
+            return self._raw(x, y, S.INVALID_GAZE, timestamp_ns, False)
+        try:
+            ctx, status = self._select(pose, timestamp_ns)
+        except (TypeError, ValueError):  # not a pose at all: no screen for this sample
+            ctx, status = None, S.NO_SCREEN
+        if ctx is None:
+            return self._raw(x, y, status, timestamp_ns)
+        return self._fast(x, y, ctx, status, timestamp_ns)
+
+    def _make_fast(self) -> Callable[[float, float, PlaneContext, CorrectionStatus, int | None],
+                                     CorrectionRecord]:
+        """The per-sample core as a closure over plain locals (attribute look-ups cost
+        ~30 ns each; this path is ~5 µs beside the model call, so they matter)."""
+        lens = self.lens
+        lut_x, lut_y = lens.lut_x, lens.lut_y
+        pad, inv_step = LUT_PAD, 1.0 / LUT_STEP
+        k1, k2, p1, p2, k3, k4, k5, k6 = lens.d
+        fx, skew, cx, fy, cy = lens.k
+        closed = lens.closed_form
+        project = lens.project_one
+        run_one, cornn = self._run_one, self.cornn
+        rho = self._rho
+        fixed_var = self.model_sd_deg ** 2 + self.profile_sd_deg ** 2
+        raw = self._raw
+        atan, tan, sqrt = math.atan, math.tan, math.sqrt
+        record = CorrectionRecord
+        off_plane, invalid = S.OFF_PLANE, S.INVALID_GAZE
+
+        def fast(x: float, y: float, ctx: PlaneContext, status: CorrectionStatus,
+                 ts: int | None) -> CorrectionRecord:
+            # bilinear look-up in the undistortion table
+            gx = (x + pad) * inv_step
+            gy = (y + pad) * inv_step
+            i = int(gx)
+            j = int(gy)
+            a = gx - i
+            b = gy - j
+            r0x, r1x, r0y, r1y = lut_x[j], lut_x[j + 1], lut_y[j], lut_y[j + 1]
+            w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
+            xn = r0x[i] * w00 + r0x[i + 1] * w01 + r1x[i] * w10 + r1x[i + 1] * w11
+            yn = r0y[i] * w00 + r0y[i + 1] * w01 + r1y[i] * w10 + r1y[i + 1] * w11
+            nx, ny, nz, nq = ctx.nx, ctx.ny, ctx.nz, ctx.nq
+            # The ray (xn, yn, 1) meets the plane at s·(xn, yn, 1), s = n·q / n·r.
+            den = nx * xn + ny * yn + nz
+            if abs(den) < 1e-12 or nq / den <= 0:
+                return raw(x, y, off_plane, ts)
+            rt, rp = rho
+            if rt == 0.0 and rp == 0.0:  # tan(atan(x)) = x: skip two trig calls
+                th, ph, tx, ty = atan(xn), atan(yn), xn, yn
+            else:
+                th, ph = atan(xn) + rt, atan(yn) + rp
+                tx, ty = tan(th), tan(ph)
+                den = nx * tx + ny * ty + nz
+                if abs(den) < 1e-12 or nq / den <= 0:
+                    return raw(x, y, off_plane, ts)
+            d = nq / den * sqrt(tx * tx + ty * ty + 1.0)
+            try:
+                if run_one is not None:
+                    ot, op, od = run_one((nx, ny, nz, th, ph, d))
+                else:
+                    ot, op, od = np.asarray(cornn(np.array([[nx, ny, nz, th, ph, d]], np.float32)),
+                                            float)[0].tolist()
+            except Exception:  # a model failure must not stop the stream
+                return raw(x, y, invalid, ts)
+            tx, ty = tan(ot), tan(op)
+            norm = sqrt(tx * tx + ty * ty + 1.0)
+            den = nx * tx + ny * ty + nz
+            if abs(den) > 1e-12 and nq / den > 0:
+                s = nq / den
+                dist = s * norm
+            else:  # the corrected ray misses the plane: keep the model's own distance
+                dist = float(od)
+                s = dist / norm
+            u = v = _NAN
+            rot = ctx.rot
+            if rot is not None:
+                t = ctx.t
+                qx, qy, qz = s * tx - t[0], s * ty - t[1], s - t[2]
+                ru, rv, _ = rot
+                u = ru[0] * qx + ru[1] * qy + ru[2] * qz
+                v = rv[0] * qx + rv[1] * qy + rv[2] * qz
+            if closed:  # distort_to_pixels inlined: a call costs ~0.1-0.3 µs per sample here
+                r2 = tx * tx + ty * ty
+                r4 = r2 * r2
+                r6 = r4 * r2
+                radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
+                xy = tx * ty
+                xd = tx * radial + 2 * p1 * xy + p2 * (r2 + 2 * tx * tx)
+                yd = ty * radial + p1 * (r2 + 2 * ty * ty) + 2 * p2 * xy
+                px, py = fx * xd + skew * yd + cx, fy * yd + cy
+            else:
+                px, py = project(tx, ty)
+            return record(x, y, px, py, ot, op, dist, u, v, status,
+                          sqrt(fixed_var + ctx.pose_sd_deg ** 2), ts)
+
+        return fast
+
+    # --- batch --------------------------------------------------------------------------
+    def undistort_batch(self, px: npt.ArrayLike) -> FloatArray:
+        """Pixels (N, 2) → normalised (N, 2) via the same table as the per-sample path."""
+        return self.lens.undistort_batch(px)
+
+    def _batch_planes(self, planes: BatchPlanes, n: int):
+        """(normals, n·point, rotations, translations, has-plane, pose SD) per sample, and
+        each sample's index into the distinct poses (or (1, …) arrays that broadcast when
+        one plane serves all)."""
+        if isinstance(planes, Plane) and np.ndim(planes.normal) == 2:
+            pts = np.broadcast_to(np.asarray(planes.point, float), (n, 3))
+            nrm = np.asarray(planes.normal, float)
+            nrm = np.broadcast_to(nrm / np.linalg.norm(nrm, axis=-1, keepdims=True), (n, 3))
+            has = np.all(np.isfinite(nrm), axis=1) & np.all(np.isfinite(pts), axis=1)
+            return nrm, np.sum(nrm * pts, axis=-1), None, pts, has, np.zeros(n)
+        if _is_per_sample(planes, n):
+            # Poses repeat across samples: one context per distinct object, then an index.
+            slot: dict[int, int] = {}
+            uniq: list[PlaneContext | None] = []
+            index = np.empty(n, np.intp)
+            for k, p in enumerate(cast(Sequence[PlaneSource | None], planes)):
+                j = slot.get(id(p))
+                if j is None:
+                    j = slot[id(p)] = len(uniq)
+                    uniq.append(self._ctx(p) if p is not None and pose_usable(p) else None)
+                index[k] = j
+        else:
+            uniq = [self._adhoc_ctx(planes)]
+            index = np.zeros(n, np.intp)
+        return self._stack_ctx(uniq, index)
+
+    @staticmethod
+    def _stack_ctx(uniq: list[PlaneContext | None], index: npt.NDArray[np.intp]):
+        """Per-sample plane arrays from distinct contexts and each sample's index into them."""
+        u = len(uniq)
+        nrm = np.full((u, 3), np.nan)
+        nq = np.full(u, np.nan)
+        rot = np.full((u, 3, 3), np.nan)
+        t = np.full((u, 3), np.nan)
+        sd = np.full(u, np.nan)
+        has = np.zeros(u, bool)
+        for k, c in enumerate(uniq):
+            if c is None:
+                continue
+            nrm[k], nq[k], t[k], sd[k], has[k] = (c.nx, c.ny, c.nz), c.nq, c.t, c.pose_sd_deg, True
+            if c.rot is not None:
+                rot[k] = np.array(c.rot).T
+        if u == 1:
+            # One plane for all samples (the usual case): keep (1, …) arrays, they broadcast.
+            j = int(index[0]) if index.size else 0
+            sl = slice(j, j + 1)
+            return nrm[sl], nq[sl], rot[sl], t[sl], np.broadcast_to(has[sl], index.shape), sd[sl]
+        return nrm[index], nq[index], rot[index], t[index], has[index], sd[index]
+
+    def _aged(self, ages_ns: npt.NDArray[np.int64], have: npt.NDArray[np.bool_]
+              ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """(fresh, stale) masks of samples whose pose is ``ages_ns`` old (``have``: a pose)."""
+        fresh = have & (ages_ns <= self.fresh_ns)
+        stale = have & (ages_ns > self.fresh_ns) & (ages_ns <= self.max_age_ns)
+        return fresh, stale
+
+    def correct_batch(self, px: npt.ArrayLike, planes: BatchPlanes = None,
+                      worn: npt.ArrayLike | None = None, timestamps_ns: npt.ArrayLike | None = None,
+                      pose_timestamps_ns: npt.ArrayLike | None = None) -> np.ndarray:
+        """Correct N samples at once (vectorised; one model call).
+
+        Parameters
+        ----------
+        px : (N, 2) array
+            Gaze pixels.
+        planes : pose, Plane, Plane of (N, 3) arrays, sequence of N poses/planes/None, or None
+            One plane for all, or one per sample (``None`` entries: no screen). ``None``
+            uses the tracker's pose, then the fallback, like :meth:`correct` (aged against
+            ``timestamps_ns``).
+        worn : (N,) bool, optional
+        timestamps_ns : (N,) int, optional
+            Each sample's time.
+        pose_timestamps_ns : (N,) int, optional
+            With per-sample ``planes``: the time of each sample's pose frame. Each pose is
+            then aged like the tracker's, by ``|timestamps_ns − pose_timestamps_ns|``:
+            ``corrected`` within ``fresh_s``, ``stale_pose`` within ``max_age_s``, beyond
+            that as if there were no pose (the fallback plane, else ``no_screen``). Without
+            it, a given pose counts as fresh.
+
+        Returns
+        -------
+        ndarray of :data:`~.records.RECORD_DTYPE`, shape (N,)
+        """
+        p = np.asarray(px, dtype=np.float64).reshape(-1, 2)
+        n = p.shape[0]
+        out = np.zeros(n, RECORD_DTYPE)
+        ts = np.full(n, -1, np.int64) if timestamps_ns is None else \
+            np.asarray(timestamps_ns, dtype=np.int64).reshape(n)
+        out["raw_x"], out["raw_y"], out["x"], out["y"] = p[:, 0], p[:, 1], p[:, 0], p[:, 1]
+        out["timestamp_ns"] = ts
+        for f in ("theta", "phi", "distance_mm", "screen_u_mm", "screen_v_mm", "uncertainty_deg"):
+            out[f] = np.nan
+        if n == 0:
+            return out
+        status = np.empty(n, dtype="U14")
+        no_pose = S.FALLBACK_PLANE if self._fallback is not None else S.NO_SCREEN
+        if isinstance(planes, PoseLike) and not pose_usable(planes):
+            planes = None  # one refused pose for all: as if none was given, like correct()
+        if planes is None:
+            # Age each sample against the tracker's pose (one pose: vectorised).
+            tsa = np.where(ts < 0, time.time_ns(), ts)
+            cctx, cts = self._tracked_ctx()
+            if cctx is not None and cts is not None:
+                fresh, stale = self._aged(tsa - cts, np.ones(n, bool))
+            else:
+                fresh = stale = np.zeros(n, bool)
+            nrm, nq, rot, t, has, sd = self._stack_ctx([cctx, self._fallback],
+                                                       np.where(fresh | stale, 0, 1))
+            status[:] = no_pose
+        elif pose_timestamps_ns is not None:
+            if not _is_per_sample(planes, n):
+                raise ValueError("pose_timestamps_ns needs one pose (or None) per sample")
+            pts_ns = np.asarray(pose_timestamps_ns, dtype=np.int64).reshape(n)
+            each = cast(Sequence[PlaneSource | None], planes)  # per sample: checked above
+            given = np.array([q is not None for q in each], dtype=np.bool_)
+            fresh, stale = self._aged(np.abs(ts - pts_ns), given)
+            kept = [q if u else None for q, u in zip(each, (fresh | stale).tolist())]
+            nrm, nq, rot, t, has, sd = self._batch_planes(kept, n)
+            has = np.broadcast_to(has, (n,))
+            fresh, stale = fresh & has, stale & has  # a refused pose is no pose
+            if self._fallback is not None:
+                fb = self._stack_ctx([self._fallback], np.zeros(1, np.intp))
+                nrm, nq, rot, t, has, sd = _fill((nrm, nq, rot, t, has, sd), fb, n)
+            status[:] = no_pose
+        else:
+            # Planes given with the samples: each is used as it is; no fallback.
+            nrm, nq, rot, t, has, sd = self._batch_planes(planes, n)
+            fresh, stale = np.broadcast_to(has, (n,)), np.zeros(n, bool)
+            status[:] = S.NO_SCREEN
+        status[fresh] = S.CORRECTED
+        status[stale] = S.STALE_POSE
+        xn_yn = self.lens.undistort_batch(p)
+        w1, h1 = self.camera.width - 1, self.camera.height - 1
+        valid_px = (p[:, 0] >= 0) & (p[:, 0] <= w1) & (p[:, 1] >= 0) & (p[:, 1] <= h1)  # NaN: False
+        raw_th, raw_ph = np.arctan(xn_yn[:, 0]), np.arctan(xn_yn[:, 1])
+        out["theta"] = np.where(valid_px, raw_th, np.nan)
+        out["phi"] = np.where(valid_px, raw_ph, np.nan)
+        wmask = np.ones(n, bool) if worn is None else np.asarray(worn, bool).reshape(n)
+        status[~valid_px] = S.INVALID_GAZE
+        status[~wmask] = S.NOT_WORN
+        todo = valid_px & wmask & has
+        with np.errstate(invalid="ignore", divide="ignore"):
+            den = nrm[:, 0] * xn_yn[:, 0] + nrm[:, 1] * xn_yn[:, 1] + nrm[:, 2]
+            hit = (np.abs(den) >= 1e-12) & (nq / den > 0)
+            if self._rho == (0.0, 0.0):  # tan(atan(x)) = x
+                th, ph, tx, ty = raw_th, raw_ph, xn_yn[:, 0], xn_yn[:, 1]
+            else:
+                th = raw_th + self._rho[0]
+                ph = raw_ph + self._rho[1]
+                tx, ty = np.tan(th), np.tan(ph)
+                den = nrm[:, 0] * tx + nrm[:, 1] * ty + nrm[:, 2]
+                hit &= (np.abs(den) >= 1e-12) & (nq / den > 0)
+            off = todo & ~hit
+            status[off] = S.OFF_PLANE
+            todo &= hit
+            d = nq / den * np.sqrt(tx * tx + ty * ty + 1.0)
+        idx = np.flatnonzero(todo)
+        if idx.size:
+            every = idx.size == n
+            sel = slice(None) if every else idx  # all valid (the usual case): no gathers
+
+            def take(a):  # per-sample arrays are gathered; one-plane (1, …) arrays broadcast
+                return a if a.shape[0] == 1 else a[sel]
+
+            x6 = np.empty((idx.size, 6), np.float32)
+            x6[:, :3] = take(nrm)
+            x6[:, 3], x6[:, 4], x6[:, 5] = th[sel], ph[sel], d[sel]
+            o = np.asarray(self.cornn(x6), dtype=np.float64)
+            ot, op, od = o[:, 0], o[:, 1], o[:, 2]
+            tx, ty = np.tan(ot), np.tan(op)
+            norm = np.sqrt(tx * tx + ty * ty + 1.0)
+            nn, q = take(nrm), take(nq)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                den = nn[:, 0] * tx + nn[:, 1] * ty + nn[:, 2]
+                s = q / den
+            miss = ~((np.abs(den) > 1e-12) & (s > 0))
+            if miss.any():
+                s = np.where(miss, od / norm, s)
+            pix = self.lens.project_batch(tx, ty)
+            out["x"][sel], out["y"][sel] = pix[:, 0], pix[:, 1]
+            out["theta"][sel], out["phi"][sel] = ot, op
+            out["distance_mm"][sel] = s * norm
+            if rot is not None:
+                rel = np.stack([s * tx, s * ty, s], -1) - take(t)
+                r = take(rot)
+                # Rᵀ (p − t) for row vectors is (p − t) @ R
+                uv = rel @ r[0] if r.shape[0] == 1 else np.einsum("nji,nj->ni", r, rel)
+                out["screen_u_mm"][sel], out["screen_v_mm"][sel] = uv[:, 0], uv[:, 1]
+            out["uncertainty_deg"][sel] = np.sqrt(self.model_sd_deg ** 2 + take(sd) ** 2
+                                                  + self.profile_sd_deg ** 2)
+        out["status"] = status
+        return out
+
+
+def _fill(arrays, fallback_arrays, n: int):
+    """Per-sample plane arrays where samples without a plane (``~has``) take the fallback's."""
+    nrm, nq, rot, t, has_, sd = (np.broadcast_to(a, (n,) + a.shape[1:]).copy() for a in arrays)
+    fn, fq, fr, ft, fh, fs = fallback_arrays
+    miss = ~has_
+    nrm[miss], nq[miss], t[miss], sd[miss] = fn[0], fq[0], ft[0], fs[0]
+    rot[miss] = fr[0]
+    has_[miss] = True
+    return nrm, nq, rot, t, has_, sd

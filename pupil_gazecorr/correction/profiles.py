@@ -1,0 +1,187 @@
+"""Wearer profiles on disk: ρ, the model it was made with, where the intrinsics came from.
+
+One JSON file per wearer in ``user_config_dir("pupil-gazecorr")/profiles/<name>.json``
+(``$GAZECORR_CONFIG_DIR/profiles`` when that is set, for tests and portable set-ups).
+Files carry a schema version; an unknown version or a corrupt file raises
+:class:`~.errors.ProfileError` naming the file. Writes are atomic (temp file + ``os.replace``),
+so a crash mid-write leaves the old profile intact.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from ..core.atomic import atomic_write_json, read_json
+from ..core.errors import ProfileError
+
+SCHEMA = "gazecorr.profile"
+SCHEMA_VERSION = 1
+ENV_CONFIG_DIR = "GAZECORR_CONFIG_DIR"
+ENV_PROFILE = "GAZECORR_PROFILE"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+
+
+def config_dir() -> Path:
+    """The package's config folder (``$GAZECORR_CONFIG_DIR`` or platformdirs' user config)."""
+    env = os.environ.get(ENV_CONFIG_DIR)
+    if env:
+        return Path(env)
+    from platformdirs import user_config_dir
+
+    return Path(user_config_dir("pupil-gazecorr"))
+
+
+def profiles_dir() -> Path:
+    return config_dir() / "profiles"
+
+
+@dataclass
+class Profile:
+    """A wearer's calibration.
+
+    Attributes
+    ----------
+    name : str
+        File-safe name (letters, digits, ``._-``).
+    rho_rad : (float, float)
+        The angular offset ρ = (θ, φ) in radians added to the gaze angles (DESIGN §4).
+    method : str
+        How ρ was found (``"calnn"`` paper Eq. 6, ``"baseline"`` Eq. 1–2, ``"manual"``…).
+    model : dict
+        Identity of the model it was made with: ``kind``, ``version``, ``sha256``, ``file``.
+    intrinsics_source : str
+        Where the scene intrinsics came from (``invisible-default``, a path, ``neon:<serial>``).
+    created : str
+        ISO 8601 UTC time.
+    validation : dict
+        What the calibration's validation measured: e.g. ``mean_error_deg``, ``sd_deg``,
+        ``n_fixations``, ``data`` (``"measured"``/``"simulated"``), ``split``.
+    n_calibration_fixations : int
+    notes : str
+    """
+
+    name: str
+    rho_rad: tuple[float, float] = (0.0, 0.0)
+    method: str = "manual"
+    model: dict = field(default_factory=dict)
+    intrinsics_source: str = "invisible-default"
+    created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    validation: dict = field(default_factory=dict)
+    n_calibration_fixations: int = 0
+    notes: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            raise ProfileError(f"profile name {self.name!r} must be 1–64 letters, digits, '.', '_' "
+                               f"or '-', starting with a letter or digit")
+        try:
+            rho = tuple(float(v) for v in self.rho_rad)
+        except (TypeError, ValueError) as exc:
+            raise ProfileError(f"profile {self.name}: rho_rad must be two numbers") from exc
+        if len(rho) != 2 or not all(math.isfinite(v) for v in rho):
+            raise ProfileError(f"profile {self.name}: rho_rad must be two finite numbers, got {rho}")
+        self.rho_rad = rho
+
+    @property
+    def rho_deg(self) -> tuple[float, float]:
+        return (math.degrees(self.rho_rad[0]), math.degrees(self.rho_rad[1]))
+
+    @property
+    def validation_sd_deg(self) -> float | None:
+        """The validation's angular SD (deg), used by the pipeline's uncertainty estimate."""
+        v = self.validation.get("sd_deg")
+        return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+    def matches_model(self, model: Any) -> bool:
+        """Whether this profile was made with ``model`` (same file hash)."""
+        sha = getattr(model, "sha256", None)
+        return bool(sha) and self.model.get("sha256") == sha
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["rho_rad"] = list(self.rho_rad)
+        d["rho_deg"] = list(self.rho_deg)  # for people reading the file; ignored on load
+        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **d}
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "profile") -> Profile:
+        if not isinstance(data, dict):
+            raise ProfileError(f"{where}: a profile must be a JSON object")
+        if data.get("schema") != SCHEMA:
+            raise ProfileError(f"{where}: not a pupil-gazecorr profile (schema {data.get('schema')!r})")
+        version = data.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise ProfileError(f"{where}: profile schema_version {version!r} is not supported "
+                               f"(this version reads {SCHEMA_VERSION})")
+        known = {f for f in cls.__dataclass_fields__}
+        kwargs = {k: v for k, v in data.items() if k in known}
+        if "name" not in kwargs or "rho_rad" not in kwargs:
+            raise ProfileError(f"{where}: needs 'name' and 'rho_rad'")
+        for key, typ in (("model", dict), ("validation", dict)):
+            if key in kwargs and not isinstance(kwargs[key], typ):
+                raise ProfileError(f"{where}: '{key}' must be a JSON object")
+        try:
+            return cls(**kwargs)
+        except ProfileError as exc:
+            raise ProfileError(f"{where}: {exc}") from exc
+        except (TypeError, ValueError) as exc:
+            raise ProfileError(f"{where}: {exc}") from exc
+
+
+def profile_path(name: str) -> Path:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ProfileError(f"profile name {name!r} is not a valid name")
+    return profiles_dir() / f"{name}.json"
+
+
+def save_profile(profile: Profile, path: str | Path | None = None) -> Path:
+    """Write ``profile`` atomically (default: the profile store); returns the path."""
+    target = Path(path) if path is not None else profile_path(profile.name)
+    atomic_write_json(target, profile.to_dict())
+    return target
+
+
+def load_profile(name_or_path: str | Path) -> Profile:
+    """A profile by name (from the store) or by path to its JSON file.
+
+    Raises
+    ------
+    ProfileError
+        Missing, corrupt, or of an unknown schema version.
+    """
+    p = Path(name_or_path)
+    if isinstance(name_or_path, Path) or p.suffix == ".json" or os.sep in str(name_or_path):
+        path = p
+    else:
+        path = profile_path(str(name_or_path))
+    data = read_json(path, error=ProfileError, object_only=False,
+                     missing="no such profile (gazecorr-calibrate makes one)")
+    return Profile.from_dict(data, where=str(path))
+
+
+def list_profiles() -> list[str]:
+    """Names of the profiles in the store, sorted (unreadable files are listed too)."""
+    d = profiles_dir()
+    if not d.is_dir():
+        return []
+    return sorted(p.stem for p in d.glob("*.json") if not p.name.startswith("."))
+
+
+def delete_profile(name: str) -> None:
+    """Remove a profile from the store (no error if absent)."""
+    try:
+        profile_path(name).unlink()
+    except FileNotFoundError:
+        pass
+
+
+def profile_from_env() -> Profile | None:
+    """The profile named by ``$GAZECORR_PROFILE`` (a name or a path), or None if unset."""
+    name = os.environ.get(ENV_PROFILE)
+    return load_profile(name) if name else None

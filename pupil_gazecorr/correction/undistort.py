@@ -1,0 +1,136 @@
+"""Pixels ↔ normalised image coordinates for the correction's hot paths.
+
+Undistortion uses a table of the exact (iterated to 1e-14) undistortion on a 4-px grid,
+interpolated bilinearly: ≤ 0.001° from the exact rays over the whole image (tested), and
+it keeps the per-sample path free of per-call OpenCV overhead. Projection back to pixels
+evaluates the rational distortion model in closed form (OpenCV's, 8 coefficients).
+"""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+from ..core.camera import CameraModel
+
+FloatArray = npt.NDArray[np.float64]
+Num = TypeVar("Num", float, FloatArray)
+
+#: Grid step (px) and margin beyond the image (px) of the undistortion table.
+LUT_STEP = 4.0
+LUT_PAD = 16.0
+
+
+def distort_to_pixels(xn: Num, yn: Num, k: tuple[float, ...], d: tuple[float, ...]
+                      ) -> tuple[Num, Num]:
+    """Normalised image coordinates → distorted pixels: OpenCV's rational model (8
+    coefficients ``d``; ``k`` = fx, skew, cx, fy, cy) in closed form, for floats or arrays."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d
+    fx, s, cx, fy, cy = k
+    r2 = xn * xn + yn * yn
+    r4 = r2 * r2
+    r6 = r4 * r2
+    radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
+    xy = xn * yn
+    xd = xn * radial + 2 * p1 * xy + p2 * (r2 + 2 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xy
+    return fx * xd + s * yd + cx, fy * yd + cy
+
+
+class LensTable:
+    """One camera's undistortion table and closed-form projection.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    lut_x, lut_y : list of lists of float
+        The table's normalised x and y per (row, column), as nested lists (the fastest
+        scalar indexing in Python, for the per-sample path).
+    k : (fx, skew, cx, fy, cy)
+    d : the 8 rational distortion coefficients (zero-padded)
+    closed_form : bool
+        Whether :meth:`project` can use the closed form (≤ 8 coefficients), else OpenCV.
+    """
+
+    def __init__(self, camera: CameraModel) -> None:
+        self.camera = camera
+        xs = np.arange(-LUT_PAD, camera.width + LUT_PAD + LUT_STEP, LUT_STEP)
+        ys = np.arange(-LUT_PAD, camera.height + LUT_PAD + LUT_STEP, LUT_STEP)
+        gx, gy = np.meshgrid(xs, ys)
+        und = camera.undistort_pixels(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(len(ys), len(xs), 2)
+        self._flat = (np.ascontiguousarray(und[..., 0]).ravel(),  # the batch path's tables
+                      np.ascontiguousarray(und[..., 1]).ravel())
+        self.lut_x: list[list[float]] = und[..., 0].tolist()
+        self.lut_y: list[list[float]] = und[..., 1].tolist()
+        self.shape = (len(ys), len(xs))
+        kmat = camera.camera_matrix
+        dc = camera.dist_coefs
+        d = np.zeros(8)
+        d[:min(8, dc.size)] = dc[:8]
+        self.closed_form = dc.size <= 8
+        self.k = (float(kmat[0, 0]), float(kmat[0, 1]), float(kmat[0, 2]), float(kmat[1, 1]),
+                  float(kmat[1, 2]))
+        self.d = tuple(float(v) for v in d)
+
+    def inside(self, x: float, y: float) -> bool:
+        """Whether a pixel lies in the image."""
+        return 0.0 <= x <= self.camera.width - 1 and 0.0 <= y <= self.camera.height - 1
+
+    def undistort_one(self, x: float, y: float) -> tuple[float, float]:
+        """One pixel (inside the table) → normalised (x/z, y/z)."""
+        fx = (x + LUT_PAD) / LUT_STEP
+        fy = (y + LUT_PAD) / LUT_STEP
+        i = int(fx)
+        j = int(fy)
+        a = fx - i
+        b = fy - j
+        lx0, lx1 = self.lut_x[j], self.lut_x[j + 1]
+        ly0, ly1 = self.lut_y[j], self.lut_y[j + 1]
+        w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
+        return (lx0[i] * w00 + lx0[i + 1] * w01 + lx1[i] * w10 + lx1[i + 1] * w11,
+                ly0[i] * w00 + ly0[i + 1] * w01 + ly1[i] * w10 + ly1[i + 1] * w11)
+
+    def undistort_batch(self, px: npt.ArrayLike) -> FloatArray:
+        """Pixels (N, 2) → normalised (N, 2) via the same table as the per-sample path.
+
+        NaN for pixels outside the table (the image plus a 16-px margin) or not finite.
+        """
+        p = np.asarray(px, dtype=np.float64).reshape(-1, 2)
+        rows, cols = self.shape
+        fx = (p[:, 0] + LUT_PAD) * (1.0 / LUT_STEP)
+        fy = (p[:, 1] + LUT_PAD) * (1.0 / LUT_STEP)
+        ok = (fx >= 0) & (fy >= 0) & (fx < cols - 1) & (fy < rows - 1)  # NaN compares False
+        all_ok = bool(ok.all())
+        if not all_ok:
+            fx = np.where(ok, fx, 0.0)
+            fy = np.where(ok, fy, 0.0)
+        i = fx.astype(np.intp)
+        j = fy.astype(np.intp)
+        a = fx - i
+        b = fy - j
+        k00 = j * cols + i
+        k10 = k00 + cols
+        out = np.empty((p.shape[0], 2))
+        for c, table in enumerate(self._flat):
+            # 1-D takes from flat tables: cheaper than 2-D fancy indexing
+            top = table.take(k00) * (1 - a) + table.take(k00 + 1) * a
+            bot = table.take(k10) * (1 - a) + table.take(k10 + 1) * a
+            out[:, c] = top * (1 - b) + bot * b
+        if not all_ok:
+            out[~ok] = np.nan
+        return out
+
+    def project_one(self, xn: float, yn: float) -> tuple[float, float]:
+        """Normalised (x/z, y/z) → distorted pixel."""
+        if not self.closed_form:
+            p = self.camera.points_to_pixels(np.array([xn, yn, 1.0]))
+            return float(p[0]), float(p[1])
+        return distort_to_pixels(xn, yn, self.k, self.d)
+
+    def project_batch(self, xn: FloatArray, yn: FloatArray) -> FloatArray:
+        """Normalised (N,), (N,) → distorted pixels (N, 2)."""
+        if not self.closed_form:
+            return self.camera.points_to_pixels(np.stack([xn, yn, np.ones_like(xn)], -1))
+        return np.stack(distort_to_pixels(xn, yn, self.k, self.d), -1)

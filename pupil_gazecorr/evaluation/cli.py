@@ -1,0 +1,50 @@
+"""``gazecorr evaluate``: accuracy per method, wearer and distance, with figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterable
+
+from ..core.atomic import atomic_write_json
+from .harness import evaluate, resolve_datasets
+from .registry import EvalContext, discover_methods, load_method, register_method
+from .report import format_table, write_figures
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dir", help="dataset folder, or a folder with desk/ (and robot/)")
+    parser.add_argument("--json", dest="json_out", help="write the full result as JSON here")
+    parser.add_argument("--figures", help="write PNG figures into this folder")
+    parser.add_argument("--methods", help="comma-separated methods to run (default: all)")
+    parser.add_argument("--method", action="append", default=[], metavar="NAME=MODULE:FUNCTION",
+                        help="add a method fn(calib, test[, context]) -> (n, 2) angles (repeatable)")
+    parser.add_argument("--train", help="the training wearer's dataset (default: DIR/robot)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    notes = discover_methods()
+    for spec in args.method:
+        name, fn = load_method(spec)
+        register_method(name, fn)
+    test, train, truth = resolve_datasets(args.dir, args.train)
+    names = [m.strip() for m in args.methods.split(",")] if args.methods else None
+    result = evaluate(test, names, EvalContext(train, truth), progress=not args.no_progress)
+    result["notes"] = notes
+    print(format_table(result))
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
+    if args.json_out:
+        atomic_write_json(args.json_out, result)
+    if args.figures:
+        for p in write_figures(result, args.figures):
+            print(f"figure: {p}")
+    return 0
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="gazecorr evaluate")
+    configure_parser(parser)
+    return run(parser.parse_args(list(argv) if argv is not None else None))

@@ -1,0 +1,286 @@
+"""ONNX CorNN / CalNN models: loading, the metadata contract, the bundled defaults.
+
+The contract (:mod:`.contract`) is checked when a file is opened, so a wrong,
+corrupt or mismatched file fails once, with a clear :class:`~.errors.ModelError`, and
+never in the streaming path. Only onnxruntime is used (the plugin never imports torch or
+onnx). Sessions run with one intra-op thread and sequential execution: that is the
+lowest-latency setting for one gaze sample and the fair reference that ``gazecorr bench``
+compares the whole pipeline against.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ..core.atomic import read_json
+from ..core.errors import ModelError
+from . import contract as mc
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Where the training engineer's exporter puts the bundled models (with their cards).
+BUNDLED_DIR = Path(__file__).resolve().parent / "assets"
+#: The command (training area, a source checkout) that writes the bundled models.
+BUNDLE_COMMAND = "gazecorr-train bundle --preset cpu --seed 0"
+
+_JSON_KEYS = (mc.META_TRAINED_ON, mc.META_EVALUATION, mc.META_TRAINING_OFFSET, mc.META_ARCH)
+
+
+def _session_options():
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.log_severity_level = 3  # onnxruntime's own warnings would flood the streaming log
+    return so
+
+
+class OnnxModel:
+    """A CorNN or CalNN that honours the model contract.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.onnx`` file.
+    kind : {"cornn", "calnn"}, optional
+        The kind the caller needs; a file of another kind is refused.
+
+    Attributes
+    ----------
+    path : Path
+    kind : str
+    metadata : dict
+        The ``gazecorr.*`` metadata, JSON-valued keys decoded.
+    sha256 : str
+        Of the file's bytes: the model identity profiles refer to.
+    version : str
+        ``gazecorr.model_version`` (``"unversioned"`` if absent).
+
+    Raises
+    ------
+    ModelError
+        Missing, unreadable or non-ONNX file; missing or mismatched metadata; wrong
+        input/output names, element types or shapes; wrong kind.
+
+    Examples
+    --------
+    >>> m = load_bundled("cornn")          # doctest: +SKIP
+    >>> m(np.zeros((1, 6))).shape          # doctest: +SKIP
+    (1, 3)
+    """
+
+    def __init__(self, path: str | os.PathLike[str], kind: str | None = None) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if kind is not None and kind not in mc.KINDS:
+            raise ModelError(f"unknown model kind {kind!r}; expected one of {mc.KINDS}")
+        try:
+            data = self.path.read_bytes()
+        except OSError as exc:
+            raise ModelError(f"{self.path}: cannot read model file ({exc.strerror or exc})") from exc
+        self.sha256 = hashlib.sha256(data).hexdigest()
+        try:
+            self._session = ort.InferenceSession(data, _session_options(),
+                                                 providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own (InvalidProtobuf, Fail, ...)
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ModelError(f"{self.path}: not a loadable ONNX model ({first})") from exc
+        self.metadata = self._read_metadata()
+        self.kind = self.metadata[mc.META_KIND]
+        if kind is not None and self.kind != kind:
+            raise ModelError(f"{self.path}: is a {self.kind!r} model, a {kind!r} model is needed")
+        self.version = str(self.metadata.get(mc.META_MODEL_VERSION, "unversioned"))
+        self._check_io()
+        self._output_names = [mc.OUTPUT_NAME]
+        # The per-sample path: (1, 6) in / (1, 3) out float32 buffers bound once (IOBinding
+        # saves ~2 µs a call over session.run's argument conversion); a lock keeps two
+        # threads from sharing them mid-call.
+        self._one = np.zeros((1, 6), dtype=np.float32)
+        self._one_out = np.zeros((1, 3), dtype=np.float32)
+        self._binding = self._session.io_binding()
+        self._binding.bind_cpu_input(mc.INPUT_NAME, self._one)
+        self._binding.bind_ortvalue_output(mc.OUTPUT_NAME,
+                                           ort.OrtValue.ortvalue_from_numpy(self._one_out))
+        self._one_lock = threading.Lock()
+        self._card: dict | None = None
+
+    # --- validation ---------------------------------------------------------------------
+    def _read_metadata(self) -> dict[str, Any]:
+        props = dict(self._session.get_modelmeta().custom_metadata_map)
+        missing = [k for k in mc.REQUIRED_META if k not in props]
+        if missing:
+            raise ModelError(f"{self.path}: metadata lacks {', '.join(missing)} "
+                             f"(see pupil_gazecorr/models/contract.py)")
+        expect = {mc.META_CONTRACT: mc.CONTRACT_VERSION, mc.META_INPUT_ORDER: mc.INPUT_ORDER,
+                  mc.META_OUTPUT_ORDER: mc.OUTPUT_ORDER, mc.META_UNITS: mc.UNITS}
+        for key, want in expect.items():
+            if props[key] != want:
+                raise ModelError(f"{self.path}: metadata {key} is {props[key]!r}, "
+                                 f"this plugin needs {want!r}")
+        if props[mc.META_KIND] not in mc.KINDS:
+            raise ModelError(f"{self.path}: metadata {mc.META_KIND} is {props[mc.META_KIND]!r}, "
+                             f"expected one of {mc.KINDS}")
+        meta: dict[str, Any] = {}
+        for key, value in props.items():
+            if key in _JSON_KEYS:
+                try:
+                    meta[key] = json.loads(value)
+                except json.JSONDecodeError as exc:
+                    raise ModelError(f"{self.path}: metadata {key} is not valid JSON ({exc})") from exc
+            else:
+                meta[key] = value
+        trained_on = meta[mc.META_TRAINED_ON]
+        if not isinstance(trained_on, dict) or "source" not in trained_on:
+            raise ModelError(f"{self.path}: metadata {mc.META_TRAINED_ON} must be a JSON object "
+                             f"with at least 'source' (simulated or robot)")
+        return meta
+
+    def _check_io(self) -> None:
+        ins, outs = self._session.get_inputs(), self._session.get_outputs()
+        for role, args, name, width in (("input", ins, mc.INPUT_NAME, 6),
+                                        ("output", outs, mc.OUTPUT_NAME, 3)):
+            if len(args) != 1 or args[0].name != name:
+                got = [a.name for a in args]
+                raise ModelError(f"{self.path}: needs exactly one {role} named {name!r}, got {got}")
+            arg = args[0]
+            if arg.type != "tensor(float)":
+                raise ModelError(f"{self.path}: {role} {name!r} is {arg.type}, needs tensor(float)")
+            shape = list(arg.shape)
+            if len(shape) != 2 or shape[1] != width:
+                raise ModelError(f"{self.path}: {role} {name!r} has shape {shape}, needs (N, {width})")
+
+    # --- inference ----------------------------------------------------------------------
+    def __call__(self, x: npt.ArrayLike) -> FloatArray:
+        """Run the model on (N, 6) inputs (float64 or float32 in, float32 inside) → (N, 3) float64."""
+        a = np.asarray(x)
+        if a.ndim != 2 or a.shape[1] != 6:
+            raise ValueError(f"model input must have shape (N, 6), got {a.shape}")
+        if a.shape[0] == 0:
+            return np.zeros((0, 3))
+        a = np.ascontiguousarray(a, dtype=np.float32)  # no copy when already float32
+        out = self._session.run(self._output_names, {mc.INPUT_NAME: a})[0]
+        return out.astype(np.float64)
+
+    def run_one(self, row: tuple[float, ...] | list[float]) -> list[float]:
+        """One sample as six Python floats → three Python floats (the low-latency path)."""
+        with self._one_lock:
+            self._one[0] = row
+            self._session.run_with_iobinding(self._binding)
+            return self._one_out[0].tolist()
+
+    @property
+    def session(self):
+        """The underlying onnxruntime session (for benchmarks: the bare reference)."""
+        return self._session
+
+    # --- description --------------------------------------------------------------------
+    @property
+    def trained_on(self) -> dict:
+        return self.metadata[mc.META_TRAINED_ON]
+
+    @property
+    def evaluation(self) -> dict | None:
+        return self.metadata.get(mc.META_EVALUATION)
+
+    @property
+    def card(self) -> dict:
+        """The model card: a sidecar ``<name>.card.json`` if there is one, else the metadata.
+
+        Always has ``kind``, ``version``, ``sha256``, ``trained_on`` and ``evaluation``.
+        """
+        if self._card is None:
+            card: dict[str, Any] = {}
+            side = self.path.with_suffix(".card.json")
+            if side.is_file():
+                card = read_json(side, error=ModelError)
+            card.setdefault("kind", self.kind)
+            card.setdefault("version", self.version)
+            card["sha256"] = self.sha256
+            card.setdefault("trained_on", self.trained_on)
+            card.setdefault("evaluation", self.evaluation)
+            self._card = card
+        return self._card
+
+    def residual_sd_deg(self) -> float | None:
+        """The model's stated RMS angular error (deg) on its evaluation data, if stated.
+
+        ``residual_sd_deg`` if the evaluation gives it; else ``sqrt(mean² + sd²)`` of
+        ``mean_error_deg`` and ``sd_deg`` (the RMS of per-fixation errors); else
+        ``rmse_deg``; else ``mean_error_deg`` alone. None when the card states none.
+        """
+        ev = self.card.get("evaluation") or {}
+        if not isinstance(ev, dict):
+            return None
+
+        def num(key):
+            v = ev.get(key)
+            return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+
+        if num("residual_sd_deg") is not None:
+            return num("residual_sd_deg")
+        mean, sd = num("mean_error_deg"), num("sd_deg")
+        if mean is not None and sd is not None:
+            return float(np.hypot(mean, sd))
+        for key in ("rmse_deg", "mean_error_deg", "sd_deg"):
+            if num(key) is not None:
+                return num(key)
+        return None
+
+    def identity(self) -> dict:
+        """What a profile records to say which model it was made with."""
+        return {"kind": self.kind, "version": self.version, "sha256": self.sha256,
+                "file": self.path.name}
+
+    def __repr__(self) -> str:
+        return (f"OnnxModel({self.path.name!r}, kind={self.kind!r}, version={self.version!r}, "
+                f"trained_on={self.trained_on.get('source')!r})")
+
+
+def bundled_path(kind: str) -> Path:
+    """Path of the bundled model of ``kind`` (``<kind>.onnx`` in ``models/assets``)."""
+    if kind not in mc.KINDS:
+        raise ModelError(f"unknown model kind {kind!r}; expected one of {mc.KINDS}")
+    return BUNDLED_DIR / f"{kind}.onnx"
+
+
+def bundled_available(kind: str) -> bool:
+    """Whether a bundled model of ``kind`` is installed (the file exists)."""
+    return bundled_path(kind).is_file()
+
+
+def load_bundled(kind: str) -> OnnxModel:
+    """The bundled default CorNN or CalNN.
+
+    Raises
+    ------
+    ModelError
+        When it is not installed (:data:`BUNDLE_COMMAND` writes it) or violates the contract.
+    """
+    path = bundled_path(kind)
+    if not path.is_file():
+        raise ModelError(f"no bundled {kind} model at {path}: `{BUNDLE_COMMAND}` writes it, "
+                         f"or pass a model path")
+    return OnnxModel(path, kind=kind)
+
+
+def load_model(model: str | os.PathLike[str] | OnnxModel | None, kind: str) -> OnnxModel:
+    """A model from a path, an already loaded model, or the bundled default (``None``)."""
+    if model is None:
+        return load_bundled(kind)
+    if isinstance(model, OnnxModel):
+        if model.kind != kind:
+            raise ModelError(f"{model.path}: is a {model.kind!r} model, a {kind!r} model is needed")
+        return model
+    return OnnxModel(model, kind=kind)
