@@ -9,6 +9,7 @@ resumes and a re-run with another profile or model skips the detection.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -40,17 +41,12 @@ def _journal_header(video: Path, camera: CameraModel, layout: MarkerLayout) -> d
 def open_pose_journal(path: Path, header: dict[str, Any]) -> Journal:
     """The pose journal of this video and set-up; one of another video, camera or layout
     (or an unreadable one) is started over."""
-    import json
-
-    want = json.loads(json.dumps(header))
     try:
         jrn = Journal(path, header, strict=False, flush_every=FLUSH_EVERY, fsync=False)
-    except FormatError:
-        jrn = None
-    if jrn is None or jrn.header != want:
-        if jrn is not None:
-            jrn.close()
-        jrn = Journal(path, None, strict=False, flush_every=FLUSH_EVERY, fsync=False)
+    except FormatError:  # no readable header: nothing in it can be trusted
+        path.unlink()
+        return Journal(path, header, strict=False, flush_every=FLUSH_EVERY, fsync=False)
+    if jrn.header != json.loads(json.dumps(header)):  # (as JSON gives it back: lists)
         jrn.reset(header)
     return jrn
 

@@ -56,7 +56,7 @@ from ..core.camera import CameraModel
 from ..core.geometry import Plane
 from ..models.loading import OnnxModel, load_model
 from ..screen.layout import MarkerLayout
-from ..screen.pose import PoseLike, pose_usable
+from ..screen.pose import PoseLike, is_pose, pose_usable
 from ..screen.tracker import ScreenTracker
 from .planes import PlaneContext, PlaneSource, plane_context
 from .profiles import Profile
@@ -77,10 +77,10 @@ _NAN = float("nan")
 
 def _is_per_sample(planes: object, n: int) -> bool:
     """Whether ``planes`` is a sequence of N per-sample poses/planes (vs one pose)."""
-    if not isinstance(planes, (list, tuple)) or isinstance(planes, (Plane, PoseLike)) \
+    if not isinstance(planes, (list, tuple)) or isinstance(planes, Plane) or is_pose(planes) \
             or len(planes) != n:
         return False  # (a Plane and a pose are NamedTuples: tuples, but one plane)
-    return all(p is None or isinstance(p, (Plane, PoseLike)) for p in planes)
+    return all(p is None or isinstance(p, Plane) or is_pose(p) for p in planes)
 
 
 class GazeCorrector:
@@ -377,20 +377,25 @@ class GazeCorrector:
             has = np.all(np.isfinite(nrm), axis=1) & np.all(np.isfinite(pts), axis=1)
             return nrm, np.sum(nrm * pts, axis=-1), None, pts, has, np.zeros(n)
         if _is_per_sample(planes, n):
-            # Poses repeat across samples: one context per distinct object, then an index.
-            slot: dict[int, int] = {}
-            uniq: list[PlaneContext | None] = []
-            index = np.empty(n, np.intp)
-            for k, p in enumerate(cast(Sequence[PlaneSource | None], planes)):
-                j = slot.get(id(p))
-                if j is None:
-                    j = slot[id(p)] = len(uniq)
-                    uniq.append(self._ctx(p) if p is not None and pose_usable(p) else None)
-                index[k] = j
+            uniq, index = self._distinct_ctx(cast(Sequence[PlaneSource | None], planes))
         else:
-            uniq = [self._adhoc_ctx(planes)]
-            index = np.zeros(n, np.intp)
+            uniq, index = [self._adhoc_ctx(planes)], np.zeros(n, np.intp)
         return self._stack_ctx(uniq, index)
+
+    def _distinct_ctx(self, planes: Sequence[PlaneSource | None]
+                      ) -> tuple[list[PlaneContext | None], npt.NDArray[np.intp]]:
+        """One prepared plane per distinct pose object (None: unusable or absent) and each
+        sample's index into them: poses repeat across samples (one per video frame)."""
+        slot: dict[int, int] = {}
+        uniq: list[PlaneContext | None] = []
+        index = np.empty(len(planes), np.intp)
+        for k, p in enumerate(planes):
+            j = slot.get(id(p))
+            if j is None:
+                j = slot[id(p)] = len(uniq)
+                uniq.append(self._ctx(p) if p is not None and pose_usable(p) else None)
+            index[k] = j
+        return uniq, index
 
     @staticmethod
     def _stack_ctx(uniq: list[PlaneContext | None], index: npt.NDArray[np.intp]):
@@ -462,7 +467,7 @@ class GazeCorrector:
             return out
         status = np.empty(n, dtype="U14")
         no_pose = S.FALLBACK_PLANE if self._fallback is not None else S.NO_SCREEN
-        if isinstance(planes, PoseLike) and not pose_usable(planes):
+        if is_pose(planes) and not pose_usable(planes):
             planes = None  # one refused pose for all: as if none was given, like correct()
         if planes is None:
             # Age each sample against the tracker's pose (one pose: vectorised).
@@ -479,16 +484,13 @@ class GazeCorrector:
             if not _is_per_sample(planes, n):
                 raise ValueError("pose_timestamps_ns needs one pose (or None) per sample")
             pts_ns = np.asarray(pose_timestamps_ns, dtype=np.int64).reshape(n)
-            each = cast(Sequence[PlaneSource | None], planes)  # per sample: checked above
-            given = np.array([q is not None for q in each], dtype=np.bool_)
-            fresh, stale = self._aged(np.abs(ts - pts_ns), given)
-            kept = [q if u else None for q, u in zip(each, (fresh | stale).tolist())]
-            nrm, nq, rot, t, has, sd = self._batch_planes(kept, n)
-            has = np.broadcast_to(has, (n,))
-            fresh, stale = fresh & has, stale & has  # a refused pose is no pose
-            if self._fallback is not None:
-                fb = self._stack_ctx([self._fallback], np.zeros(1, np.intp))
-                nrm, nq, rot, t, has, sd = _fill((nrm, nq, rot, t, has, sd), fb, n)
+            uniq, index = self._distinct_ctx(cast(Sequence[PlaneSource | None], planes))
+            usable = np.array([c is not None for c in uniq])[index]  # a refused pose: none
+            fresh, stale = self._aged(np.abs(ts - pts_ns), usable)
+            # Too old or absent: the fallback plane (None without one), as for the tracker's.
+            uniq.append(self._fallback)
+            index = np.where(fresh | stale, index, len(uniq) - 1)
+            nrm, nq, rot, t, has, sd = self._stack_ctx(uniq, index)
             status[:] = no_pose
         else:
             # Planes given with the samples: each is used as it is; no fallback.
@@ -558,14 +560,3 @@ class GazeCorrector:
                                                   + self.profile_sd_deg ** 2)
         out["status"] = status
         return out
-
-
-def _fill(arrays, fallback_arrays, n: int):
-    """Per-sample plane arrays where samples without a plane (``~has``) take the fallback's."""
-    nrm, nq, rot, t, has_, sd = (np.broadcast_to(a, (n,) + a.shape[1:]).copy() for a in arrays)
-    fn, fq, fr, ft, fh, fs = fallback_arrays
-    miss = ~has_
-    nrm[miss], nq[miss], t[miss], sd[miss] = fn[0], fq[0], ft[0], fs[0]
-    rot[miss] = fr[0]
-    has_[miss] = True
-    return nrm, nq, rot, t, has_, sd

@@ -15,8 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.device import PARALLAX_BASELINE_MM
-from ..core.geometry import Plane, rotation_from_rvec
-from ..screen.pose import PoseLike, pose_usable
+from ..core.geometry import Plane
+from ..screen.pose import PoseLike, is_pose, pose_usable, rotation_of
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,10 +59,10 @@ def plane_of(pose: PlaneSource) -> tuple[Plane, FloatArray | None, FloatArray | 
     """
     if isinstance(pose, Plane):
         return Plane(np.asarray(pose.point, float), np.asarray(pose.normal, float)), None, None
-    if not isinstance(pose, PoseLike):
+    if not is_pose(pose):
         raise TypeError(f"expected a Plane or a screen pose (PoseLike: rvec, tvec, ok, status, "
                         f"position_sd_mm, reprojection_px), got {type(pose).__name__}")
-    rot = rotation_from_rvec(np.asarray(pose.rvec, float).reshape(3))
+    rot = rotation_of(pose.rvec)
     t = np.asarray(pose.tvec, float).reshape(3)
     n = -rot[:, 2] if rot[:, 2] @ t > 0 else rot[:, 2]
     return Plane(t, n / np.linalg.norm(n)), rot, t
@@ -98,7 +98,7 @@ def plane_context(pose: PlaneSource, focal_px: float) -> PlaneContext:
         Neither a plane nor a pose.
     """
     if not pose_usable(pose):
-        if not isinstance(pose, (Plane, PoseLike)):
+        if not (isinstance(pose, Plane) or is_pose(pose)):
             plane_of(pose)  # raises the TypeError that names what was given
         raise ValueError("the pose was refused by its detector (or has NaN geometry)")
     plane, rot, t = plane_of(pose)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, TypeGuard, runtime_checkable
 
 import cv2
 import numpy as np
@@ -76,7 +76,7 @@ class PoseQuality(NamedTuple):
 _NAN3 = np.full(3, np.nan)
 
 
-def _rotation(rvec: npt.ArrayLike) -> FloatArray:
+def rotation_of(rvec: npt.ArrayLike) -> FloatArray:
     """Rotation matrix of one Rodrigues vector (cv2.Rodrigues: ~30× faster than the generic
     vectorised ``geometry.rotation_from_rvec`` for a single vector); NaN in → NaN out."""
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
@@ -116,7 +116,7 @@ class ScreenPose(NamedTuple):
 
     @property
     def rotation(self) -> FloatArray:
-        return _rotation(self.rvec)
+        return rotation_of(self.rvec)
 
     @property
     def distance_mm(self) -> float:
@@ -178,6 +178,25 @@ class KnownPose(NamedTuple):
                    float(pose.position_sd_mm), float(pose.reprojection_px), str(pose.status))
 
 
+_POSE_TYPES: dict[type, bool] = {}
+
+
+def is_pose(obj: object) -> TypeGuard[PoseLike]:
+    """``isinstance(obj, PoseLike)``, answered once per NamedTuple type.
+
+    The protocol check looks up every member (~15 µs); a NamedTuple's members (fields and
+    properties) belong to its type, so for :class:`ScreenPose`, :class:`KnownPose` and the
+    like the answer is kept per type — the batch path asks it for every sample.
+    """
+    t = type(obj)
+    known = _POSE_TYPES.get(t)
+    if known is None:
+        known = isinstance(obj, PoseLike)
+        if issubclass(t, tuple) and hasattr(t, "_fields"):
+            _POSE_TYPES[t] = known
+    return known
+
+
 def pose_usable(pose: PoseLike | Plane | None) -> bool:
     """Whether a pose (or plane) can be used: present, not refused, finite geometry.
 
@@ -187,7 +206,7 @@ def pose_usable(pose: PoseLike | Plane | None) -> bool:
     """
     if isinstance(pose, Plane):
         return bool(np.all(np.isfinite(pose.point)) and np.all(np.isfinite(pose.normal)))
-    if not isinstance(pose, PoseLike):
+    if not is_pose(pose):
         return False
     return bool(pose.ok and np.all(np.isfinite(pose.rvec)) and np.all(np.isfinite(pose.tvec)))
 
@@ -233,7 +252,7 @@ def _fit(obj: FloatArray, img: FloatArray, norm: FloatArray, camera: CameraModel
         jac = np.asarray(jac_cv, np.float64)
         res = (np.asarray(proj, np.float64).reshape(-1, 2) - img).ravel()
         rms = float(np.sqrt(np.mean(res.reshape(-1, 2) ** 2) * 2))
-        rot = _rotation(r)
+        rot = rotation_of(r)
         tv = t.ravel()
         # The screen's z points away from the viewer: the camera must be on its −z side,
         # and every corner in front of the camera.
@@ -244,7 +263,7 @@ def _fit(obj: FloatArray, img: FloatArray, norm: FloatArray, camera: CameraModel
     if len(fits) == 2:
         # Refinement often brings IPPE's second solution to the first: then there is
         # no second minimum, hence no ambiguity.
-        r_rel = _rotation(fits[0].rvec).T @ _rotation(fits[1].rvec)
+        r_rel = rotation_of(fits[0].rvec).T @ rotation_of(fits[1].rvec)
         angle = math.degrees(math.acos(float(np.clip((np.trace(r_rel) - 1) / 2, -1.0, 1.0))))
         if angle < 0.5 and np.linalg.norm(fits[0].tvec - fits[1].tvec) < 1e-3 * np.linalg.norm(
                 fits[0].tvec):
@@ -255,12 +274,12 @@ def _fit(obj: FloatArray, img: FloatArray, norm: FloatArray, camera: CameraModel
 def _normal_sd_deg(rvec: FloatArray, cov_r: FloatArray) -> float:
     """1-σ angle of the screen's normal (its z axis) under rvec covariance."""
     eps = 1e-6
-    n0 = _rotation(rvec)[:, 2]
+    n0 = rotation_of(rvec)[:, 2]
     jn = np.empty((3, 3))
     for i in range(3):
         dr = np.zeros(3)
         dr[i] = eps
-        jn[:, i] = (_rotation(rvec + dr)[:, 2] - n0) / eps
+        jn[:, i] = (rotation_of(rvec + dr)[:, 2] - n0) / eps
     cov_n = jn @ cov_r @ jn.T
     return float(np.degrees(np.sqrt(max(np.trace(cov_n), 0.0))))
 

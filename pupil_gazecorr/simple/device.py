@@ -247,7 +247,7 @@ class Device(_orig.Device):
         """The next gaze datum, corrected, with its record (None on timeout).
 
         A datum of a type without ``x``, ``y`` (``DualMonocularGazeData``) comes back as it
-        is with a ``disabled``-free raw record of NaN pixels; it is never corrected.
+        is, never corrected, with an ``invalid_gaze`` record of NaN pixels.
         """
         self._arm()
         datum = super().receive_gaze_datum(timeout_seconds)

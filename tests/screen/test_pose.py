@@ -327,3 +327,16 @@ def test_a_lone_marker_whose_pose_can_flip_is_refused_as_ambiguous(camera, layou
     img, _, _ = frame_at(distance, hidden_markers=(1, 2, 3))
     pose = estimate_pose(img, camera, layout, min_markers=1)
     assert pose.status == "ambiguous" and pose.quality.ambiguity < 3 and np.isnan(pose.tvec).all()
+
+
+def test_is_pose_answers_as_the_protocol_does_for_every_kind_of_object():
+    import numpy as np
+
+    from pupil_gazecorr.core.geometry import Plane
+    from pupil_gazecorr.screen import KnownPose, PoseLike
+    from pupil_gazecorr.screen.pose import is_pose
+
+    things = [KnownPose(np.zeros(3), np.ones(3)), KnownPose(np.zeros(3), np.ones(3)),
+              Plane(np.zeros(3), np.ones(3)), object(), None, (1, 2), "pose"]
+    for _ in range(2):   # the second round answers from the per-type memo
+        assert [is_pose(t) for t in things] == [isinstance(t, PoseLike) for t in things]
