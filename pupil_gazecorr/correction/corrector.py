@@ -24,6 +24,13 @@ The pose age policy lives here and only here: the live paths age the tracker's l
 pose against each sample's time; :meth:`GazeCorrector.correct_batch` with
 ``pose_timestamps_ns`` ages the poses it is given (offline correction).
 
+Per-wearer geometry (profile schema v2)
+---------------------------------------
+A profile with a ``geometry`` (:mod:`.geometry`) inserts the physics stage after the
+plane intersection: the wearer's own eye, gain and bias inverted onto the plane. Stage
+``physics`` (the default) takes that as the corrected gaze and calls no net; stage
+``physics+cornn`` re-expresses it as the nominal wearer's gaze, then ρ and CorNN as above.
+
 Uncertainty (``uncertainty_deg``)
 ---------------------------------
 An estimate of the corrected gaze's angular error SD, not a measured error:
@@ -58,6 +65,7 @@ from ..models.loading import OnnxModel, load_model
 from ..screen.layout import MarkerLayout
 from ..screen.pose import PoseLike, is_pose, pose_usable
 from ..screen.tracker import ScreenTracker
+from .geometry import WearerGeometry, correct_tan, make_one
 from .planes import PlaneContext, PlaneSource, plane_context
 from .profiles import Profile
 from .records import RECORD_DTYPE, CorrectionRecord, CorrectionStatus, raw_record
@@ -155,7 +163,25 @@ class GazeCorrector:
         self._rho = (float(rho_rad[0]), float(rho_rad[1]))
         psd = profile.validation_sd_deg if profile is not None else None
         self.profile_sd_deg = float(psd) if psd is not None and math.isfinite(psd) else 0.0
+        self._geometry: WearerGeometry | None = None if profile is None else profile.geometry
         self._fast = self._make_fast()
+
+    @property
+    def geometry(self) -> WearerGeometry | None:
+        """The wearer's geometry the physics stage inverts (None: ρ and CorNN alone)."""
+        return self._geometry
+
+    @property
+    def uses_net(self) -> bool:
+        """Whether CorNN runs per sample (not with a ``physics``-stage geometry)."""
+        return self._geometry is None or self._geometry.stage != "physics"
+
+    def _stage_sd_deg(self) -> float:
+        """The model term of the uncertainty: CorNN's card, or the geometry fit's residual."""
+        if self.uses_net:
+            return self.model_sd_deg
+        r = self._geometry.fit.get("residual_rms_deg") if self._geometry is not None else None
+        return float(r) if isinstance(r, (int, float)) and math.isfinite(r) else _NAN
 
     def with_profile(self, profile: Profile | None, rho_rad: tuple[float, float] | None = None
                      ) -> GazeCorrector:
@@ -286,7 +312,10 @@ class GazeCorrector:
         project = lens.project_one
         run_one, cornn = self._run_one, self.cornn
         rho = self._rho
-        fixed_var = self.model_sd_deg ** 2 + self.profile_sd_deg ** 2
+        fixed_var = self._stage_sd_deg() ** 2 + self.profile_sd_deg ** 2
+        geom = self._geometry
+        geom_one = None if geom is None else make_one(geom)
+        net = self.uses_net
         raw = self._raw
         atan, tan, sqrt = math.atan, math.tan, math.sqrt
         record = CorrectionRecord
@@ -310,8 +339,18 @@ class GazeCorrector:
             den = nx * xn + ny * yn + nz
             if abs(den) < 1e-12 or nq / den <= 0:
                 return raw(x, y, off_plane, ts)
+            if geom_one is not None:  # the wearer's geometry inverted onto the plane
+                g = geom_one(xn, yn, nx, ny, nz, nq)
+                if g is None:
+                    return raw(x, y, off_plane, ts)
+                xn, yn = g
+                den = nx * xn + ny * yn + nz
+                if abs(den) < 1e-12 or nq / den <= 0:
+                    return raw(x, y, off_plane, ts)
             rt, rp = rho
-            if rt == 0.0 and rp == 0.0:  # tan(atan(x)) = x: skip two trig calls
+            if not net:
+                ot, op, od = atan(xn), atan(yn), _NAN
+            elif rt == 0.0 and rp == 0.0:  # tan(atan(x)) = x: skip two trig calls
                 th, ph, tx, ty = atan(xn), atan(yn), xn, yn
             else:
                 th, ph = atan(xn) + rt, atan(yn) + rp
@@ -319,16 +358,19 @@ class GazeCorrector:
                 den = nx * tx + ny * ty + nz
                 if abs(den) < 1e-12 or nq / den <= 0:
                     return raw(x, y, off_plane, ts)
-            d = nq / den * sqrt(tx * tx + ty * ty + 1.0)
-            try:
-                if run_one is not None:
-                    ot, op, od = run_one((nx, ny, nz, th, ph, d))
-                else:
-                    ot, op, od = np.asarray(cornn(np.array([[nx, ny, nz, th, ph, d]], np.float32)),
-                                            float)[0].tolist()
-            except Exception:  # a model failure must not stop the stream
-                return raw(x, y, invalid, ts)
-            tx, ty = tan(ot), tan(op)
+            if net:
+                d = nq / den * sqrt(tx * tx + ty * ty + 1.0)
+                try:
+                    if run_one is not None:
+                        ot, op, od = run_one((nx, ny, nz, th, ph, d))
+                    else:
+                        ot, op, od = np.asarray(cornn(np.array([[nx, ny, nz, th, ph, d]],
+                                                               np.float32)), float)[0].tolist()
+                except Exception:  # a model failure must not stop the stream
+                    return raw(x, y, invalid, ts)
+                tx, ty = tan(ot), tan(op)
+            else:
+                tx, ty = xn, yn
             norm = sqrt(tx * tx + ty * ty + 1.0)
             den = nx * tx + ny * ty + nz
             if abs(den) > 1e-12 and nq / den > 0:
@@ -512,7 +554,14 @@ class GazeCorrector:
         with np.errstate(invalid="ignore", divide="ignore"):
             den = nrm[:, 0] * xn_yn[:, 0] + nrm[:, 1] * xn_yn[:, 1] + nrm[:, 2]
             hit = (np.abs(den) >= 1e-12) & (nq / den > 0)
-            if self._rho == (0.0, 0.0):  # tan(atan(x)) = x
+            if self._geometry is not None:  # the wearer's geometry inverted onto the plane
+                xn_yn = correct_tan(xn_yn[:, 0], xn_yn[:, 1], np.broadcast_to(nrm, (n, 3)),
+                                    np.broadcast_to(nq, (n,)), self._geometry)
+                hit &= np.all(np.isfinite(xn_yn), axis=1)
+                raw_th, raw_ph = np.arctan(xn_yn[:, 0]), np.arctan(xn_yn[:, 1])
+                den = nrm[:, 0] * xn_yn[:, 0] + nrm[:, 1] * xn_yn[:, 1] + nrm[:, 2]
+                hit &= (np.abs(den) >= 1e-12) & (nq / den > 0)
+            if self._rho == (0.0, 0.0) or not self.uses_net:  # tan(atan(x)) = x
                 th, ph, tx, ty = raw_th, raw_ph, xn_yn[:, 0], xn_yn[:, 1]
             else:
                 th = raw_th + self._rho[0]
@@ -532,12 +581,16 @@ class GazeCorrector:
             def take(a):  # per-sample arrays are gathered; one-plane (1, …) arrays broadcast
                 return a if a.shape[0] == 1 else a[sel]
 
-            x6 = np.empty((idx.size, 6), np.float32)
-            x6[:, :3] = take(nrm)
-            x6[:, 3], x6[:, 4], x6[:, 5] = th[sel], ph[sel], d[sel]
-            o = np.asarray(self.cornn(x6), dtype=np.float64)
-            ot, op, od = o[:, 0], o[:, 1], o[:, 2]
-            tx, ty = np.tan(ot), np.tan(op)
+            if self.uses_net:
+                x6 = np.empty((idx.size, 6), np.float32)
+                x6[:, :3] = take(nrm)
+                x6[:, 3], x6[:, 4], x6[:, 5] = th[sel], ph[sel], d[sel]
+                o = np.asarray(self.cornn(x6), dtype=np.float64)
+                ot, op, od = o[:, 0], o[:, 1], o[:, 2]
+                tx, ty = np.tan(ot), np.tan(op)
+            else:  # physics stage: its ray is the corrected one
+                ot, op, od = th[sel], ph[sel], d[sel]
+                tx, ty = tx[sel], ty[sel]
             norm = np.sqrt(tx * tx + ty * ty + 1.0)
             nn, q = take(nrm), take(nq)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -556,7 +609,7 @@ class GazeCorrector:
                 # Rᵀ (p − t) for row vectors is (p − t) @ R
                 uv = rel @ r[0] if r.shape[0] == 1 else np.einsum("nji,nj->ni", r, rel)
                 out["screen_u_mm"][sel], out["screen_v_mm"][sel] = uv[:, 0], uv[:, 1]
-            out["uncertainty_deg"][sel] = np.sqrt(self.model_sd_deg ** 2 + take(sd) ** 2
+            out["uncertainty_deg"][sel] = np.sqrt(self._stage_sd_deg() ** 2 + take(sd) ** 2
                                                   + self.profile_sd_deg ** 2)
         out["status"] = status
         return out

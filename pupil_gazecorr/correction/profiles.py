@@ -1,4 +1,11 @@
-"""Wearer profiles on disk: ρ, the model it was made with, where the intrinsics came from.
+"""Wearer profiles on disk: ρ, the wearer's geometry, the model, where the intrinsics came from.
+
+Schema v2 adds ``geometry`` (:class:`~.geometry.WearerGeometry`: the wearer's eye in the
+camera frame, gain, bias, their intervals, which parameters the fit kept, the device and
+the nominal geometry it is relative to; ``null`` for a ρ-only profile). A v1 file is read
+as v2 with ``geometry: null`` and ``migrated_from: 1`` (:data:`V1_MIGRATION_NOTE` says so,
+once per file, through :mod:`logging`); keys this version does not know are kept in
+``extra`` and written back, never dropped.
 
 One JSON file per wearer in ``user_config_dir("pupil-gazecorr")/profiles/<name>.json``
 (``$GAZECORR_CONFIG_DIR/profiles`` when that is set, for tests and portable set-ups).
@@ -9,19 +16,27 @@ so a crash mid-write leaves the old profile intact.
 
 from __future__ import annotations
 
+import copy
+import logging
 import math
 import os
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 from ..core.atomic import atomic_write_json, read_json
 from ..core.errors import ProfileError
+from .geometry import WearerGeometry
 
 SCHEMA = "gazecorr.profile"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: Versions :meth:`Profile.from_dict` reads (older ones are migrated).
+READABLE_VERSIONS = (1, 2)
+V1_MIGRATION_NOTE = ("profile schema v1 read as v2: it has no per-wearer geometry, so ρ alone "
+                     "corrects (nominal eye, gain 1); run gazecorr-calibrate again to fit one")
+_log = logging.getLogger(__name__)
 ENV_CONFIG_DIR = "GAZECORR_CONFIG_DIR"
 ENV_PROFILE = "GAZECORR_PROFILE"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
@@ -64,6 +79,12 @@ class Profile:
         ``n_fixations``, ``data`` (``"measured"``/``"simulated"``), ``split``.
     n_calibration_fixations : int
     notes : str
+    geometry : WearerGeometry or None
+        The wearer's geometry (schema v2); None: ρ alone corrects.
+    migrated_from : int or None
+        The schema version the file was written in, when older than this one.
+    extra : dict
+        Keys of the file this version does not know: kept and written back.
     """
 
     name: str
@@ -75,6 +96,9 @@ class Profile:
     validation: dict = field(default_factory=dict)
     n_calibration_fixations: int = 0
     notes: str = ""
+    geometry: WearerGeometry | None = None
+    migrated_from: int | None = None
+    extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
@@ -87,6 +111,13 @@ class Profile:
         if len(rho) != 2 or not all(math.isfinite(v) for v in rho):
             raise ProfileError(f"profile {self.name}: rho_rad must be two finite numbers, got {rho}")
         self.rho_rad = rho
+        if isinstance(self.geometry, dict):
+            try:
+                self.geometry = WearerGeometry.from_dict(self.geometry)
+            except ProfileError as exc:
+                raise ProfileError(f"profile {self.name}: {exc}") from exc
+        elif self.geometry is not None and not isinstance(self.geometry, WearerGeometry):
+            raise ProfileError(f"profile {self.name}: geometry must be a JSON object or null")
 
     @property
     def rho_deg(self) -> tuple[float, float]:
@@ -98,16 +129,23 @@ class Profile:
         v = self.validation.get("sd_deg")
         return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
 
+    @property
+    def migration_note(self) -> str | None:
+        """What reading an older schema did (None for a file of this version)."""
+        return V1_MIGRATION_NOTE if self.migrated_from == 1 else None
+
     def matches_model(self, model: Any) -> bool:
         """Whether this profile was made with ``model`` (same file hash)."""
         sha = getattr(model, "sha256", None)
         return bool(sha) and self.model.get("sha256") == sha
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
+        extra = d.pop("extra")
         d["rho_rad"] = list(self.rho_rad)
         d["rho_deg"] = list(self.rho_deg)  # for people reading the file; ignored on load
-        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **d}
+        d["geometry"] = None if self.geometry is None else self.geometry.to_dict()
+        return {**extra, "schema": SCHEMA, "schema_version": SCHEMA_VERSION, **d}
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "profile") -> Profile:
@@ -116,11 +154,22 @@ class Profile:
         if data.get("schema") != SCHEMA:
             raise ProfileError(f"{where}: not a pupil-gazecorr profile (schema {data.get('schema')!r})")
         version = data.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version not in READABLE_VERSIONS or isinstance(version, bool):
             raise ProfileError(f"{where}: profile schema_version {version!r} is not supported "
-                               f"(this version reads {SCHEMA_VERSION})")
-        known = {f for f in cls.__dataclass_fields__}
+                               f"(this version reads {', '.join(map(str, READABLE_VERSIONS))})")
+        known = {f for f in cls.__dataclass_fields__} - {"extra", "migrated_from"}
         kwargs = {k: v for k, v in data.items() if k in known}
+        # nothing is dropped: unknown keys (a newer writer's, a lab's own) ride along
+        kwargs["extra"] = {k: v for k, v in data.items()
+                           if k not in known and k not in ("schema", "schema_version", "rho_deg",
+                                                           "migrated_from")}
+        if version == 1:
+            if "geometry" in kwargs:
+                raise ProfileError(f"{where}: a schema v1 profile cannot have 'geometry'")
+            kwargs["migrated_from"] = 1
+            _log.info("%s: %s", where, V1_MIGRATION_NOTE)
+        elif isinstance(data.get("migrated_from"), int):
+            kwargs["migrated_from"] = data["migrated_from"]
         if "name" not in kwargs or "rho_rad" not in kwargs:
             raise ProfileError(f"{where}: needs 'name' and 'rho_rad'")
         for key, typ in (("model", dict), ("validation", dict)):

@@ -30,7 +30,7 @@ def test_round_trip_in_the_config_dir(config_dir):
     assert back.validation_sd_deg == 0.4
     assert load_profile(path) == back
     data = json.loads(path.read_text())
-    assert data["schema"] == "gazecorr.profile" and data["schema_version"] == 1
+    assert data["schema"] == "gazecorr.profile" and data["schema_version"] == 2
     save_profile(make("bo"))
     assert list_profiles() == ["ana", "bo"]
 
