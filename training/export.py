@@ -17,7 +17,9 @@ import numpy.typing as npt
 import torch
 
 from pupil_gazecorr.core.errors import ModelError
+from pupil_gazecorr.correction.geometry import nominal_geometry
 from pupil_gazecorr.models import contract as mc
+from pupil_gazecorr.models.loading import geometry_metadata
 
 from .runio import write_bytes_atomic, write_json_atomic
 
@@ -75,6 +77,8 @@ def contract_metadata(kind: str, trained_on: dict, evaluation: dict | None, offs
         mc.META_EVALUATION: json.dumps(evaluation or {}),
         mc.META_TRAINING_OFFSET: json.dumps([float(v) for v in offset_rad]),
         mc.META_ARCH: json.dumps(architecture),
+        # contract v2: the geometry it was trained for (the simulator's nominal device)
+        mc.META_GEOMETRY: geometry_metadata("invisible", *nominal_geometry()),
     }
 
 

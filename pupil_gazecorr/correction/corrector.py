@@ -50,6 +50,7 @@ another one that shares the table, the model and the tracker.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import time
@@ -163,7 +164,12 @@ class GazeCorrector:
         self._rho = (float(rho_rad[0]), float(rho_rad[1]))
         psd = profile.validation_sd_deg if profile is not None else None
         self.profile_sd_deg = float(psd) if psd is not None and math.isfinite(psd) else 0.0
-        self._geometry: WearerGeometry | None = None if profile is None else profile.geometry
+        geom = None if profile is None else profile.geometry
+        trained = getattr(self.cornn, "geometry", None)
+        if geom is not None and geom.stage == "physics+cornn" and isinstance(trained, dict):
+            # re-express as the wearer the net was trained for (model contract v2; v1: nominal)
+            geom = dataclasses.replace(geom, nominal_eye_mm=tuple(trained["eye_mm"]))
+        self._geometry: WearerGeometry | None = geom
         self._fast = self._make_fast()
 
     @property

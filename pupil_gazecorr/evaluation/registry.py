@@ -34,7 +34,7 @@ ENTRY_POINT_GROUP = "pupil_gazecorr.evaluation_methods"
 #: Where the evaluation's own methods stand in tables (the paper's references first);
 #: any other method follows in the order it was found.
 DISPLAY_ORDER = ("baseline", "corpara", "baseline_wearer", "corpara_wearer", "oracle", "cornn",
-                 "cornn+calnn")
+                 "cornn+calnn", "geometry", "geometry+cornn")
 
 
 class MethodUnavailable(GazeCorrError):

@@ -31,7 +31,16 @@ BUNDLED_DIR = Path(__file__).resolve().parent / "assets"
 #: The command (training area, a source checkout) that writes the bundled models.
 BUNDLE_COMMAND = "gazecorr-train bundle --preset cpu --seed 0"
 
-_JSON_KEYS = (mc.META_TRAINED_ON, mc.META_EVALUATION, mc.META_TRAINING_OFFSET, mc.META_ARCH)
+_JSON_KEYS = (mc.META_TRAINED_ON, mc.META_EVALUATION, mc.META_TRAINING_OFFSET, mc.META_ARCH,
+              mc.META_GEOMETRY)
+
+
+def v1_geometry() -> dict:
+    """The training geometry assumed for a contract-v1 model: the nominal Invisible one."""
+    from ..core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM
+
+    return {"device": "invisible", "eye_mm": [float(v) for v in NOMINAL_EYE_MM],
+            "z0_mm": float(NOMINAL_Z0_MM), "assumed": True}
 
 
 def _session_options():
@@ -102,6 +111,17 @@ class OnnxModel:
         if kind is not None and self.kind != kind:
             raise ModelError(f"{self.path}: is a {self.kind!r} model, a {kind!r} model is needed")
         self.version = str(self.metadata.get(mc.META_MODEL_VERSION, "unversioned"))
+        self.contract = str(self.metadata[mc.META_CONTRACT])
+        #: What reading an older contract assumed (None for a v2 file).
+        self.migration_note: str | None = None
+        if self.contract == "1":
+            g = v1_geometry()
+            self.geometry = g
+            self.migration_note = (f"{self.path.name}: model contract v1 states no training "
+                                   f"geometry; the nominal one is assumed (eye {g['eye_mm']} mm, "
+                                   f"Z0 {g['z0_mm']:g} mm). Re-export it for contract v2.")
+        else:
+            self.geometry = self.metadata[mc.META_GEOMETRY]
         self._check_io()
         self._output_names = [mc.OUTPUT_NAME]
         # The per-sample path: (1, 6) in / (1, 3) out float32 buffers bound once (IOBinding
@@ -123,7 +143,16 @@ class OnnxModel:
         if missing:
             raise ModelError(f"{self.path}: metadata lacks {', '.join(missing)} "
                              f"(see pupil_gazecorr/models/contract.py)")
-        expect = {mc.META_CONTRACT: mc.CONTRACT_VERSION, mc.META_INPUT_ORDER: mc.INPUT_ORDER,
+        if props[mc.META_CONTRACT] not in mc.READABLE_CONTRACTS:
+            raise ModelError(f"{self.path}: metadata {mc.META_CONTRACT} is "
+                             f"{props[mc.META_CONTRACT]!r}, this plugin reads "
+                             f"{' or '.join(repr(v) for v in mc.READABLE_CONTRACTS)}")
+        if props[mc.META_CONTRACT] != "1":
+            lacking = [k for k in mc.REQUIRED_META_V2 if k not in props]
+            if lacking:
+                raise ModelError(f"{self.path}: a contract-v{props[mc.META_CONTRACT]} model needs "
+                                 f"metadata {', '.join(lacking)} (see pupil_gazecorr/models/contract.py)")
+        expect = {mc.META_INPUT_ORDER: mc.INPUT_ORDER,
                   mc.META_OUTPUT_ORDER: mc.OUTPUT_ORDER, mc.META_UNITS: mc.UNITS}
         for key, want in expect.items():
             if props[key] != want:
@@ -141,6 +170,8 @@ class OnnxModel:
                     raise ModelError(f"{self.path}: metadata {key} is not valid JSON ({exc})") from exc
             else:
                 meta[key] = value
+        if mc.META_GEOMETRY in meta and props[mc.META_CONTRACT] != "1":
+            _check_geometry(meta[mc.META_GEOMETRY], self.path)
         trained_on = meta[mc.META_TRAINED_ON]
         if not isinstance(trained_on, dict) or "source" not in trained_on:
             raise ModelError(f"{self.path}: metadata {mc.META_TRAINED_ON} must be a JSON object "
@@ -246,6 +277,29 @@ class OnnxModel:
     def __repr__(self) -> str:
         return (f"OnnxModel({self.path.name!r}, kind={self.kind!r}, version={self.version!r}, "
                 f"trained_on={self.trained_on.get('source')!r})")
+
+
+def _check_geometry(g: Any, path: Path) -> None:
+    def bad(why: str) -> ModelError:
+        return ModelError(f"{path}: metadata {mc.META_GEOMETRY} {why}")
+
+    if not isinstance(g, dict):
+        raise bad("must be a JSON object {device, eye_mm, z0_mm}")
+    eye = g.get("eye_mm")
+    if not (isinstance(eye, list) and len(eye) == 3
+            and all(isinstance(v, (int, float)) and np.isfinite(v) for v in eye)):
+        raise bad(f"eye_mm must be three finite numbers (mm), got {eye!r}")
+    z0 = g.get("z0_mm")
+    if not (isinstance(z0, (int, float)) and np.isfinite(z0) and z0 > 0):
+        raise bad(f"z0_mm must be a positive number (mm), got {z0!r}")
+    if not isinstance(g.get("device"), str):
+        raise bad("needs 'device' (a name such as \"invisible\")")
+
+
+def geometry_metadata(device: str, eye_mm, z0_mm: float) -> str:
+    """The :data:`~.contract.META_GEOMETRY` value a contract-v2 exporter writes."""
+    return json.dumps({"device": str(device), "eye_mm": [float(v) for v in eye_mm],
+                       "z0_mm": float(z0_mm)})
 
 
 def bundled_path(kind: str) -> Path:

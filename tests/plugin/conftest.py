@@ -34,6 +34,8 @@ def contract_meta(kind: str = "cornn", **overrides) -> dict[str, str]:
         mc.META_TRAINED_ON: json.dumps({"source": "analytic", "device": "nominal invisible",
                                         "n_fixations": 0}),
         mc.META_EVALUATION: json.dumps({"residual_sd_deg": 0.0, "data": "none (analytic)"}),
+        mc.META_GEOMETRY: json.dumps({"device": "invisible", "eye_mm": list(NOMINAL_EYE_MM),
+                                      "z0_mm": NOMINAL_Z0_MM}),
     }
     for k, v in overrides.items():
         if v is None:

@@ -51,7 +51,12 @@ def g(graphs):
 @pytest.mark.parametrize("overrides, message", [
     ({mc.META_KIND: None}, "lacks gazecorr.kind"),
     ({mc.META_TRAINED_ON: None}, "lacks gazecorr.trained_on"),
-    ({mc.META_CONTRACT: "2"}, "gazecorr.contract is '2'"),
+    ({mc.META_CONTRACT: "3"}, "gazecorr.contract is '3'"),
+    ({mc.META_GEOMETRY: None}, "needs metadata gazecorr.geometry"),
+    ({mc.META_GEOMETRY: '{"device": "invisible", "eye_mm": [1, 2], "z0_mm": 2000}'},
+     "eye_mm must be three finite numbers"),
+    ({mc.META_GEOMETRY: '{"device": "invisible", "eye_mm": [1, 2, 3], "z0_mm": -1}'},
+     "z0_mm must be a positive number"),
     ({mc.META_INPUT_ORDER: "theta,phi,d,n_x,n_y,n_z"}, "input_order"),
     ({mc.META_OUTPUT_ORDER: "d,theta,phi"}, "output_order"),
     ({mc.META_UNITS: "deg,deg,m"}, "units"),
@@ -120,3 +125,18 @@ def test_bundled_models_honour_the_contract_and_say_what_they_were_trained_on():
         m = load_bundled(kind)
         assert m.trained_on["source"] in ("simulated", "robot")
         assert m(np.array([[0.0, 0.0, -1.0, 0.0, 0.0, 600.0]])).shape == (1, 3)
+
+
+def test_a_contract_v1_model_still_loads_with_the_nominal_geometry_and_says_so(tmp_path, g):
+    from pupil_gazecorr.core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM
+
+    path = g.save(g.identity_model(g.contract_meta(**{mc.META_CONTRACT: "1",
+                                                      mc.META_GEOMETRY: None})), tmp_path / "v1.onnx")
+    m = OnnxModel(path)
+    assert m.contract == "1"
+    assert m.geometry["eye_mm"] == list(NOMINAL_EYE_MM) and m.geometry["z0_mm"] == NOMINAL_Z0_MM
+    assert m.geometry["assumed"] is True
+    assert "contract v1" in m.migration_note and "v1.onnx" in m.migration_note
+    # a v2 file states its geometry and needs no note
+    v2 = OnnxModel(g.save(g.identity_model(g.contract_meta()), tmp_path / "v2.onnx"))
+    assert v2.contract == "2" and v2.migration_note is None and "assumed" not in v2.geometry
