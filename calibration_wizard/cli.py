@@ -1,4 +1,4 @@
-"""``gazecorr-calibrate``: measure a wearer's offset ρ with CalNN and save a profile.
+"""``gazecorr-calibrate``: measure a wearer's offset ρ and geometry, and save a profile.
 
     gazecorr-calibrate                               # discover the Companion, open the page
     gazecorr-calibrate --address 192.168.1.20 --port 8080
@@ -25,10 +25,19 @@ from pupil_gazecorr.core.atomic import atomic_write_json
 from pupil_gazecorr.core.errors import GazeCorrError
 
 from .fixations import StabilityCriteria
-from .plan import QUICK_CAL_FRACTIONS, QUICK_VAL_FRACTIONS
+from .plan import (
+    GEOMETRY_CAL_FRACTIONS,
+    GEOMETRY_VAL_FRACTIONS,
+    QUICK_CAL_FRACTIONS,
+    QUICK_VAL_FRACTIONS,
+)
 from .screen_geometry import ScreenGeometry, config_dir, load_screen
 
 SIM_SCREEN = ScreenGeometry("simulated-24in", 1920, 1080, 0.2765, "default")
+#: The simulated wearer's geometry (relative to the device's nominal one): an eye 15 mm
+#: nearer the nose and 6 mm lower, −2 D spectacles — a wearer the nominal nets do not fit.
+SIM_EYE_OFFSET_MM = (-15.0, 6.0, 0.0)
+SIM_GAIN = 0.96
 
 
 def _floats(text: str, n: int | None = None) -> tuple[float, ...]:
@@ -56,15 +65,22 @@ def build_parser() -> argparse.ArgumentParser:
     sim = p.add_argument_group("simulation")
     sim.add_argument("--sim-bias", type=lambda s: _floats(s, 2), default=(1.2, -0.6),
                      metavar="DTH,DPH", help="simulated wearer's angular bias, degrees")
+    sim.add_argument("--sim-eye-offset-mm", type=lambda s: _floats(s, 3), default=SIM_EYE_OFFSET_MM,
+                     metavar="DX,DY,DZ", help="simulated wearer's eye, mm from the device's "
+                     "nominal eye (default %(default)s: not the nominal wearer)")
+    sim.add_argument("--sim-gain", type=float, default=SIM_GAIN,
+                     help="simulated wearer's angular gain (default %(default)s)")
     sim.add_argument("--sim-noise", type=float, default=0.2, help="per-sample noise RMS, degrees")
     sim.add_argument("--sim-seed", type=int, default=0)
     run = p.add_argument_group("procedure")
     run.add_argument("--headless", action="store_true", help="no page: run the procedure directly")
     run.add_argument("--no-browser", action="store_true", help="print the page's URL, do not open it")
     run.add_argument("--web-port", type=int, default=0, help="local port of the page (0: any free)")
-    run.add_argument("--distances", type=_floats, default=(500.0, 800.0), metavar="MM,MM",
-                     help="viewing distances in mm (one if the wearer cannot move)")
-    run.add_argument("--quick", action="store_true", help="5 calibration + 4 validation targets")
+    run.add_argument("--distances", type=_floats, default=(500.0, 650.0, 800.0), metavar="MM,MM,MM",
+                     help="viewing distances in mm (≥ 3 to fit the wearer's geometry; fewer: "
+                          "ρ alone; one if the wearer cannot move)")
+    run.add_argument("--quick", action="store_true", help="5 calibration + 4 validation targets "
+                     "per distance (default 7 + 3: 30 fixations at 3 distances)")
     run.add_argument("--window-s", type=float, default=1.0, help="recorded window per target (s)")
     run.add_argument("--settle-s", type=float, default=0.4, help="wait after a target appears (s)")
     run.add_argument("--gaze-sd-deg", type=float, default=StabilityCriteria().gaze_sd_deg,
@@ -103,6 +119,23 @@ def headless_screen(args) -> ScreenGeometry:
     raise GazeCorrError("--headless needs the screen size: --screen-key, or --screen-mm with --screen-px")
 
 
+def sim_device(args):
+    """The simulated device of ``--simulate``: nominal, with the wearer's eye offset."""
+    from pupil_gazecorr.correction.geometry import nominal_geometry
+    from pupil_gazecorr.sim.model import DeviceModel
+
+    eye, z0 = nominal_geometry("invisible")
+    return DeviceModel(eye_mm=tuple(e + d for e, d in zip(eye, args.sim_eye_offset_mm)), z0_mm=z0)
+
+
+def sim_wearer(args):
+    """The simulated wearer of ``--simulate`` (bias, gain, noise)."""
+    from pupil_gazecorr.sim.model import Wearer
+
+    return Wearer("simulated", bias_deg=tuple(args.sim_bias), gain=float(args.sim_gain),
+                  noise_deg=args.sim_noise)
+
+
 def open_source(args):
     """Connect to the device (or start the simulated one); returns a DeviceSource."""
     from pupil_labs.realtime_api.simple import Device, discover_one_device
@@ -113,10 +146,9 @@ def open_source(args):
     if args.simulate:
         from pupil_gazecorr.companion.device import SimulatedDevice
         from pupil_gazecorr.companion.world import SimWorld
-        from pupil_gazecorr.sim.model import Wearer
 
-        wearer = Wearer("simulated", bias_deg=tuple(args.sim_bias), noise_deg=args.sim_noise)
-        owner = SimulatedDevice(world=SimWorld(wearer=wearer, seed=args.sim_seed)).start()
+        owner = SimulatedDevice(world=SimWorld(device=sim_device(args), wearer=sim_wearer(args),
+                                               seed=args.sim_seed)).start()
         world = owner.world
         device = Device(owner.address, owner.port)
     elif args.address:
@@ -224,7 +256,7 @@ def journal_screen(session_dir: Path) -> ScreenGeometry | None:
 def make_config(args, screen: ScreenGeometry, session_dir: Path, web: bool):
     from .session import WizardConfig
 
-    extra = {}
+    extra = {"cal_fractions": GEOMETRY_CAL_FRACTIONS, "val_fractions": GEOMETRY_VAL_FRACTIONS}
     if args.quick:
         extra = {"cal_fractions": QUICK_CAL_FRACTIONS, "val_fractions": QUICK_VAL_FRACTIONS}
     return WizardConfig(
@@ -360,7 +392,16 @@ def _print_summary(report: dict) -> None:
     if val:
         print(f"validation ({val['data']}, {val['n_fixations']} fixations): before "
               f"{val['before_deg']:.2f} deg, Eq. 1-2 {val['after_baseline_deg']:.2f} deg, "
-              f"CalNN {val['after_calnn_deg']:.2f} deg")
+              f"CalNN {val['after_calnn_deg']:.2f} deg"
+              + (f", geometry {val['after_geometry_deg']:.2f} deg"
+                 if val.get("after_geometry_deg") is not None else ""))
+    geo = report.get("geometry")
+    if geo:
+        print(f"geometry: eye ({', '.join(f'{v:.1f}' for v in geo['eye_mm'])}) mm "
+              f"(nominal + ({', '.join(f'{v:+.1f}' for v in geo['eye_offset_mm'])})), gain "
+              f"{geo['gain']:.3f}, kept [{', '.join(geo['kept']) or 'bias only'}]; "
+              + ("saved in the profile" if report.get("geometry_used")
+                 else str(report.get("geometry_note"))))
     print(f"session: {report['session_dir']}")
 
 

@@ -13,6 +13,12 @@ from typing import NamedTuple
 
 CAL_FRACTIONS = tuple((fx, fy) for fy in (-0.3, 0.0, 0.3) for fx in (-0.3, 0.0, 0.3))
 VAL_FRACTIONS = ((-0.15, -0.15), (0.15, -0.15), (-0.15, 0.15), (0.15, 0.15), (-0.4, 0.0), (0.4, 0.0))
+#: The default plan (with 3 distances: 21 calibration + 9 validation = 30 fixations): the
+#: corners, the middle of the left and right edges and the centre — eccentric targets
+#: tell the gain from the eye position, three distances the eye from a bias.
+GEOMETRY_CAL_FRACTIONS = ((-0.3, -0.3), (0.3, -0.3), (0.0, 0.0), (-0.3, 0.0), (0.3, 0.0),
+                          (-0.3, 0.3), (0.3, 0.3))
+GEOMETRY_VAL_FRACTIONS = ((-0.15, -0.15), (0.15, 0.15), (0.0, 0.25))
 QUICK_CAL_FRACTIONS = ((0.0, 0.0), (-0.3, -0.3), (0.3, -0.3), (-0.3, 0.3), (0.3, 0.3))
 QUICK_VAL_FRACTIONS = ((-0.15, 0.0), (0.15, 0.0), (0.0, -0.2), (0.0, 0.2))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from pupil_gazecorr.correction.geometry import WearerGeometry
 from pupil_gazecorr.correction.profiles import Profile, save_profile
 
 
@@ -15,17 +16,23 @@ def _identity(model: Any) -> dict:
 
 def build(*, wearer: str, rho_rad: tuple[float, float], calnn: Any, cornn: Any, camera: Any,
           validation: dict, baseline_rho_rad: tuple[float, float], n_fixations: int,
-          distances_mm: list[float], screen: Any = None, layout: Any = None) -> Profile:
-    """A :class:`Profile` from a finished calibration.
+          distances_mm: list[float], screen: Any = None, layout: Any = None,
+          geometry: WearerGeometry | None = None, geometry_note: str | None = None) -> Profile:
+    """A :class:`Profile` (schema v2) from a finished calibration.
 
     ``model`` is the CorNN that ρ is applied with (its hash is what the plugin checks),
-    with the CalNN that produced ρ recorded beside it.
+    with the CalNN that produced ρ recorded beside it. ``geometry``: the wearer's fitted
+    geometry (method ``geometry``; validation numbers are its own), or None — ρ alone
+    (method ``calnn``), ``geometry_note`` saying why.
     """
     model = {**_identity(cornn), "calnn": _identity(calnn)}
+    geo = geometry is not None
     val = {"data": validation.get("data"), "split": validation.get("split"),
            "n_fixations": validation.get("n_fixations"),
-           "mean_error_deg": validation.get("after_calnn_deg"),
-           "sd_deg": validation.get("sd_after_calnn_deg"),
+           "mean_error_deg": validation.get("after_geometry_deg" if geo else "after_calnn_deg"),
+           "sd_deg": validation.get("sd_after_geometry_deg" if geo else "sd_after_calnn_deg"),
+           "calnn_deg": validation.get("after_calnn_deg"),
+           "geometry_deg": validation.get("after_geometry_deg"),
            "before_deg": validation.get("before_deg"),
            "baseline_deg": validation.get("after_baseline_deg"),
            "per_distance": validation.get("per_distance")}
@@ -33,10 +40,13 @@ def build(*, wearer: str, rho_rad: tuple[float, float], calnn: Any, cornn: Any, 
              f"{', '.join(f'{d:.0f}' for d in distances_mm)} mm; Eq. 1-2 offset for comparison "
              f"({baseline_rho_rad[0]:.6f}, {baseline_rho_rad[1]:.6f}) rad"
              + (f"; screen {screen.key} {screen.width_mm:.1f}x{screen.height_mm:.1f} mm "
-                f"({screen.method})" if screen is not None else ""))
-    return Profile(name=wearer, rho_rad=(float(rho_rad[0]), float(rho_rad[1])), method="calnn",
+                f"({screen.method})" if screen is not None else "")
+             + (f"; {geometry_note}" if geometry_note else ""))
+    return Profile(name=wearer, rho_rad=(float(rho_rad[0]), float(rho_rad[1])),
+                   method="geometry" if geo else "calnn",
                    model=model, intrinsics_source=str(getattr(camera, "source", "unknown")),
-                   validation=val, n_calibration_fixations=int(n_fixations), notes=notes)
+                   validation=val, n_calibration_fixations=int(n_fixations), notes=notes,
+                   geometry=geometry)
 
 
 def save(path: Path | None, **info: Any) -> Path:

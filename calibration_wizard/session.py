@@ -7,8 +7,11 @@
    per target: show it, wait for the saccade to end, then until gaze and head are stable
    and the markers seen, record a window, reject outliers (MAD), journal the fixation;
 2. **ρ** — with CalNN (paper Eq. 6, every distance weighted equally) and, for comparison,
-   the constant offset of Eq. 1–2;
-3. **validation pass** on new targets, accuracy before and after, per distance;
+   the constant offset of Eq. 1–2; **the wearer's geometry** (eye position, gain, bias:
+   :mod:`.geometry`, model selection on held-out fixations, ρ alone with too little data);
+3. **validation pass** on new targets, accuracy before and after, per distance (raw,
+   Eq. 1–2, CalNN ρ + CorNN, the fitted geometry); the profile keeps the geometry if it
+   validated no worse than ρ (:func:`.geometry.choose`);
 4. **review** — accept (profile saved atomically) or redo the calibration.
 
 Every recorded point is in the journal (fsync per point) before the next target shows, so
@@ -39,6 +42,7 @@ from pupil_gazecorr.core.geometry import (
     to_angular,
 )
 
+from . import geometry as geometry_mod
 from . import rho as rho_mod
 from .fixations import StabilityCriteria, check_stability, reject_outliers
 from .journal import Journal
@@ -212,6 +216,7 @@ class WizardSession:
                 self.result = self._compute()
                 self._pass("val")
                 self.result.update(self._validate())
+                self._decide_geometry()
                 if self._review() == "accept":
                     break
                 self._forget("cal", "val")
@@ -406,7 +411,9 @@ class WizardSession:
         est = rho_mod.calnn_rho(self._calnn, cal["normal"], cal["target"], cal["gaze"],
                                 cal["distance_planned_mm"])
         rho_base = rho_mod.baseline_rho(cal["target"], cal["gaze"])
-        return {"rho_rad": {"calnn": [float(x) for x in est.offset],
+        self._geometry = geometry_mod.fit(cal, self.source.camera)
+        return {"geometry": geometry_mod.summary(self._geometry),
+                "rho_rad": {"calnn": [float(x) for x in est.offset],
                             "baseline": [float(x) for x in rho_base]},
                 "rho_calnn_ci95_deg": np.degrees(est.ci95).tolist(),
                 "rho_calnn_sd_deg": np.degrees(est.sd).tolist(),
@@ -436,6 +443,7 @@ class WizardSession:
         recs = corr.correct_batch(val["gaze_px"], planes=Plane(val["tvec"], val["normal"]))
         after = angular_error_deg(np.stack([recs["theta"], recs["phi"]], axis=1), val["target"])
         ok = recs["status"] == "corrected"
+        after_g, ok_g = self._validate_geometry(corr, val)
         per = []
         for di, d in enumerate(self.config.distances_mm):
             m = val["distance_index"] == di
@@ -443,6 +451,8 @@ class WizardSession:
                         "measured_distance_mm": _f(np.mean(val["distance_mm"][m])) if m.any() else None,
                         "before_deg": _f(np.mean(before[m])) if m.any() else None,
                         "after_calnn_deg": _f(np.nanmean(after[m & ok])) if (m & ok).any() else None,
+                        "after_geometry_deg": (_f(np.nanmean(after_g[m & ok_g]))
+                                               if (m & ok_g).any() else None),
                         "after_baseline_deg": _f(np.mean(after_base[m])) if m.any() else None})
         return {"validation": {
             "data": self.config.data_source, "split": "validation targets (not used for ρ)",
@@ -451,7 +461,33 @@ class WizardSession:
             "after_calnn_deg": _f(np.nanmean(after[ok])) if ok.any() else None,
             "after_baseline_deg": _f(np.mean(after_base)) if len(before) else None,
             "sd_after_calnn_deg": _f(np.nanstd(after[ok])) if ok.any() else None,
+            "after_geometry_deg": _f(np.nanmean(after_g[ok_g])) if ok_g.any() else None,
+            "sd_after_geometry_deg": _f(np.nanstd(after_g[ok_g])) if ok_g.any() else None,
             "per_distance": per}}
+
+    def _validate_geometry(self, corr: Any, val: dict[str, np.ndarray]
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """Validation errors (deg) with the fitted geometry, through the runtime's profile path."""
+        from pupil_gazecorr.correction import Profile
+
+        geom = getattr(self, "_geometry", None)
+        if geom is None:
+            n = len(val["gaze"])
+            return np.full(n, np.nan), np.zeros(n, bool)
+        recs = corr.with_profile(Profile("validation", geometry=geom)).correct_batch(
+            val["gaze_px"], planes=Plane(val["tvec"], val["normal"]))
+        err = angular_error_deg(np.stack([recs["theta"], recs["phi"]], axis=1), val["target"])
+        return err, recs["status"] == "corrected"
+
+    def _decide_geometry(self) -> None:
+        """What the profile keeps: the geometry, or ρ alone and why (shown and saved)."""
+        geom = getattr(self, "_geometry", None)
+        if geom is None or self.result is None:
+            return
+        keep, why = geometry_mod.choose(geom, self.result["validation"])
+        self._geometry_kept = keep
+        self.result["geometry_used"] = keep is not None
+        self.result["geometry_note"] = why
 
     def _public_result(self) -> dict[str, Any] | None:
         if self.result is None:
@@ -482,7 +518,9 @@ class WizardSession:
             screen=self.config.screen, validation=val,
             baseline_rho_rad=tuple(self.result["rho_rad"]["baseline"]),
             n_fixations=self.result["n_calibration_fixations"],
-            distances_mm=list(self.config.distances_mm), layout=self.layout)
+            distances_mm=list(self.config.distances_mm), layout=self.layout,
+            geometry=getattr(self, "_geometry_kept", None),
+            geometry_note=self.result.get("geometry_note"))
 
     def _write_report(self, status: str, error: str | None) -> dict[str, Any]:
         pts = self.journal.points()

@@ -79,18 +79,36 @@ function drawReview(res) {
   const rho = res.rho_deg;
   $("rho").textContent = `ρ (CalNN, Eq. 6) = (${fmt(rho.calnn[0])}°, ${fmt(rho.calnn[1])}°); ` +
     `constant offset (Eq. 1–2) = (${fmt(rho.baseline[0])}°, ${fmt(rho.baseline[1])}°)`;
+  drawGeometry(res);
   const v = res.validation, tb = $("val-table").querySelector("tbody");
   tb.innerHTML = "";
   for (const p of v.per_distance.concat([{distance_mm: "all", n_fixations: v.n_fixations,
-      before_deg: v.before_deg, after_baseline_deg: v.after_baseline_deg, after_calnn_deg: v.after_calnn_deg}])) {
+      before_deg: v.before_deg, after_baseline_deg: v.after_baseline_deg, after_calnn_deg: v.after_calnn_deg,
+      after_geometry_deg: v.after_geometry_deg}])) {
     const tr = document.createElement("tr");
     const d = p.distance_mm === "all" ? "all" : `${(p.distance_mm / 10).toFixed(0)} cm`;
     tr.innerHTML = `<td>${d}</td><td>${p.n_fixations}</td><td>${fmt(p.before_deg)}°</td>` +
-      `<td>${fmt(p.after_baseline_deg)}°</td><td>${fmt(p.after_calnn_deg)}°</td>`;
+      `<td>${fmt(p.after_baseline_deg)}°</td><td>${fmt(p.after_calnn_deg)}°</td>` +
+      `<td>${fmt(p.after_geometry_deg)}°</td>`;
     tb.appendChild(tr);
   }
   $("val-note").textContent = `mean angular error on ${v.n_fixations} validation fixations ` +
     `(${v.data} data; targets not used for ρ)`;
+}
+
+// The wearer's fitted geometry: what was kept, with its 95 % intervals, or why ρ alone.
+function drawGeometry(res) {
+  const g = res.geometry, el = $("geometry");
+  if (!g) { el.textContent = ""; return; }
+  const iv = (k, d = 1) => g.intervals[k] ? ` [${fmt(g.intervals[k][0], d)}, ${fmt(g.intervals[k][1], d)}]` : "";
+  const axes = ["x", "y", "z"].map((a, i) => g.kept.includes("eye_" + a)
+    ? `${a} ${fmt(g.eye_mm[i], 1)}${iv("eye_" + a)}` : `${a} ${fmt(g.eye_mm[i], 1)} (nominal)`);
+  const gain = g.kept.includes("gain") ? `gain ${fmt(g.gain, 3)}${iv("gain", 3)}` : "gain 1 (nominal)";
+  el.textContent = `Geometry: eye ${axes.join(", ")} mm; ${gain}; ` +
+    `kept: ${g.kept.length ? g.kept.join(", ") : "bias only"} ` +
+    `(${g.fit.n_fixations} fixations at ${g.fit.n_distances} distances). ` +
+    (res.geometry_used ? "Saved in the profile." : (res.geometry_note || ""));
+  el.dataset.used = res.geometry_used ? "yes" : "no";
 }
 
 function render(s) {

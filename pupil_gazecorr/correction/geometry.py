@@ -88,7 +88,7 @@ class WearerGeometry:
     kept : tuple of str
         Parameters the fit kept beside the bias (:data:`PARAMETERS`); the others are nominal.
     intervals : dict
-        95 % intervals of fitted parameters: ``eye_x`` … ``[lo, hi]`` mm, ``gain``,
+        Simultaneous 95 % intervals of the fitted parameters: ``eye_x`` … ``[lo, hi]`` mm, ``gain``,
         ``bias_theta``/``bias_phi`` rad.
     fit : dict
         How it was found (fixations, distances, model selection, fallback reason).

@@ -5,8 +5,10 @@ device reports for a target, given eye, gain and bias; Z0 stays the device's), t
 always, plus a subset of :data:`.geometry.PARAMETERS`. Candidate subsets are compared on
 held-out fixations (K-fold cross-validation, error = paper Eq. 7 of the inverted target,
 :func:`.geometry.invert_to_target`); the simplest candidate whose held-out error is within
-one standard error (paired) of the best is kept. Intervals are Wald 95 % from the
-Gauss–Newton covariance scaled by the residual variance. With too few fixations or
+one standard error (paired) of the best is kept. Intervals are *simultaneous* 95 % Wald
+intervals over the fitted parameters (Bonferroni, Student-t on the residual degrees of
+freedom) from the Gauss–Newton covariance scaled by the residual variance: a profile
+shows all of them at once, so all of them together should cover the truth 95 % of the time. With too few fixations or
 distances, only the bias is fitted and the result says why (``fit.fallback``).
 
 Used by the calibration wizard, the ``cornn+geometry`` evaluation method and
@@ -134,8 +136,8 @@ def fit_geometry(targets_mm: npt.ArrayLike, gaze_tan: npt.ArrayLike, normals: np
     Returns
     -------
     WearerGeometry
-        ``kept`` the selected parameters, ``intervals`` their (and the bias's) 95 %
-        intervals, ``fit`` the selection table (``candidates``: held-out deg per model),
+        ``kept`` the selected parameters, ``intervals`` their (and the bias's)
+        simultaneous 95 % intervals, ``fit`` the selection table (``candidates``: held-out deg per model),
         ``n_fixations``, ``n_distances``, residual RMS and ``fallback`` (reason) if the
         bias alone was fitted for want of data.
     """
@@ -152,11 +154,11 @@ def fit_geometry(targets_mm: npt.ArrayLike, gaze_tan: npt.ArrayLike, normals: np
     eye0, z0 = nominal_geometry(device)
     n_dist = _distance_groups(dist)
     fallback = None
-    if n < MIN_FIXATIONS:
-        fallback = f"{n} fixations (< {MIN_FIXATIONS}): geometry not identifiable, bias only"
-    elif n_dist < MIN_DISTANCES:
+    if n_dist < MIN_DISTANCES:
         fallback = (f"{n_dist} distance(s) (< {MIN_DISTANCES}): eye position cannot be told "
                     f"from a bias, bias only")
+    elif n < MIN_FIXATIONS:
+        fallback = f"{n} fixations (< {MIN_FIXATIONS}): geometry not identifiable, bias only"
     scores: list[CandidateScore] = []
     if fallback is None:
         rng = np.random.default_rng(seed)
@@ -187,8 +189,11 @@ def fit_geometry(targets_mm: npt.ArrayLike, gaze_tan: npt.ArrayLike, normals: np
     names = ["bias_theta", "bias_phi", *kept]
     intervals = {}
     if cov is not None:
+        from scipy.stats import t as student_t
+
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        intervals = {nm: [float(p[i] - 1.96 * se[i]), float(p[i] + 1.96 * se[i])]
+        q = float(student_t.ppf(1.0 - 0.025 / len(names), max(2 * n - len(names), 1)))
+        intervals = {nm: [float(p[i] - q * se[i]), float(p[i] + q * se[i])]
                      for i, nm in enumerate(names)}
     fit = {"source": source, "n_fixations": int(n), "n_distances": int(n_dist),
            "residual_rms_deg": math.degrees(rms), "selection": "K-fold held-out Eq. 7 error, "

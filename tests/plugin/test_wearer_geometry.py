@@ -155,8 +155,8 @@ def test_the_fit_keeps_little_on_a_nominal_wearer_and_falls_back_with_too_little
     tg, tan, nrm, dist = calibration_data(NOMINAL_EYE_MM, 1.0, (0.8, 0.3), per=10, seed=3)
     g = fit_geometry(tg, tan, nrm, dist)
     assert len(g.kept) <= 2, g.fit["candidates"]        # not the full model on pure noise
-    few = fit_geometry(tg[:8], tan[:8], nrm[:8], dist[:8])
-    assert few.kept == () and "8 fixations" in few.fit["fallback"]
+    few = fit_geometry(tg[::3], tan[::3], nrm[::3], dist[::3])
+    assert few.kept == () and "10 fixations" in few.fit["fallback"]
     two = calibration_data(NOMINAL_EYE_MM, 1.0, (0.8, 0.3), distances=(500.0, 800.0), per=10)
     g2 = fit_geometry(*two)
     assert g2.kept == () and "2 distance(s)" in g2.fit["fallback"]

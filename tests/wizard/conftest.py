@@ -138,24 +138,27 @@ def true_rho():
 
 
 def true_rho_rad(journal_path, bias_deg, device: DeviceModel, train_wearer: Wearer | None = None,
-                 rho0_rad=(0.0, 0.0)) -> np.ndarray:
+                 rho0_rad=(0.0, 0.0), wearer_device: DeviceModel | None = None,
+                 gain: float = 1.0) -> np.ndarray:
     """Eq. 6 on the noise-free forward model at the recorded calibration targets.
 
     For each calibration fixation: the training wearer's raw gaze angles (+ ρ₀, which
     CalNN's output includes) minus this wearer's (bias ``bias_deg``), both noise-free at the
     target the page showed; mean per distance, then mean over distances. With a bias-free
-    training wearer and ρ₀ = 0 this is ρ ≈ −bias · (Z0 − e_z)/Z0.
+    training wearer and ρ₀ = 0 this is ρ ≈ −bias · (Z0 − e_z)/Z0. ``wearer_device`` and
+    ``gain``: this wearer's own geometry (default: ``device``, gain 1); the training wearer
+    is on ``device``.
     """
     header, _ = read_journal(journal_path)
     points = Journal(journal_path, {"session_key": header["session_key"]}).points("cal")
     train = (train_wearer or Wearer("train", (0.0, 0.0))).replace(noise_deg=0.0)
-    wearer = Wearer("w", tuple(bias_deg), noise_deg=0.0)
+    wearer = Wearer("w", tuple(bias_deg), gain, noise_deg=0.0)
     per_d: dict[float, list[np.ndarray]] = {}
     for p in points.values():
         t = screen_point(p["rvec"], p["tvec"], *p["shown_uv_mm"])[None]
         rays = []
-        for w in (train, wearer):
-            px = simulate_gaze_pixels(t, 0.0, device, w, None)
+        for w, dev in ((train, device), (wearer, wearer_device or device)):
+            px = simulate_gaze_pixels(t, 0.0, dev, w, None)
             r = device.camera.pixels_to_rays(px)[0]
             rays.append(np.array([np.arctan2(r[0], r[2]), np.arctan2(r[1], r[2])]))
         per_d.setdefault(p["distance_planned_mm"], []).append(rays[0] - rays[1])

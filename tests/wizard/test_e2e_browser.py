@@ -14,7 +14,13 @@ redoes a point (r) during the calibration, accepts the result (Enter). It checks
   Z0 = 2 m from an eye 25 mm behind the camera); the bundled models are trained on Wearer 0
   (bias (−0.5°, −0.3°) and a smooth field), so there it is ρ₀ + (Wearer 0's raw gaze − this
   wearer's raw gaze) at the recorded targets;
-* validation accuracy (simulated data, 8 held-out targets) improved at every distance.
+* validation accuracy (simulated data, 9 held-out targets) improved at every distance;
+* the wearer's geometry (``--simulate`` gives the simulated wearer an eye off the nominal
+  one and a gain ≠ 1, relative to the device's nominal geometry): with the default plan
+  (30 fixations at 3 distances) the fit keeps the eye's x and the gain, all kept parameters
+  within their (simultaneous) 95 % intervals of the truth; the page
+  shows it and the validation before/after with it per distance; the profile (schema v2)
+  stores it.
 Screenshots of every state go to the test's artifacts folder.
 """
 
@@ -30,7 +36,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calibration_wizard import cli
 from calibration_wizard.journal import read_journal
+from pupil_gazecorr.correction.geometry import nominal_geometry
 from pupil_gazecorr.correction.profiles import load_profile
 from pupil_gazecorr.sim.model import DeviceModel
 
@@ -45,8 +53,9 @@ VIEWPORT = {"width": 1280, "height": 720}
 
 def start_wizard(tmp_path: Path, model_dir: Path) -> tuple[subprocess.Popen, str]:
     env = {**os.environ, "GAZECORR_CONFIG_DIR": str(tmp_path / "config"), "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "calibration_wizard.cli", "--simulate", "--no-browser", "--quick",
+    cmd = [sys.executable, "-m", "calibration_wizard.cli", "--simulate", "--no-browser",
            "--sim-bias", f"{BIAS[0]},{BIAS[1]}", "--sim-noise", "0.2", "--window-s", "0.4",
+           "--distances", "500,650,800",
            "--settle-s", "0.3", "--session-dir", str(tmp_path / "session"),
            "--wearer", "e2e-wearer", "--report", str(tmp_path / "report.json"),
            "--calnn", str(model_dir / "calnn.onnx"), "--cornn", str(model_dir / "cornn.onnx")]
@@ -102,10 +111,13 @@ def test_wizard_page_calibrates_a_biased_simulated_wearer(tmp_path, artifacts, m
     planned = np.array([r["planned_uv_mm"] for r in recs if r["type"] == "point"])
     assert np.abs(shown - planned).max() < 0.3      # mm: under one CSS pixel
     # ρ within 0.2° of the simulated wearer's truth.
+    sim_args = cli.build_parser().parse_args(["--simulate"])   # the simulated wearer's defaults
+    sim_dev, sim_wearer = cli.sim_device(sim_args), cli.sim_wearer(sim_args)
     truth = np.degrees(true_rho(tmp_path / "session" / "journal.jsonl", BIAS, DeviceModel(),
-                                wizard_models.train_wearer, wizard_models.rho0_rad))
+                                wizard_models.train_wearer, wizard_models.rho0_rad,
+                                wearer_device=sim_dev, gain=sim_wearer.gain))
     profile = load_profile(report["profile_path"])
-    assert profile.method == "calnn" and profile.name == "e2e-wearer"
+    assert profile.name == "e2e-wearer"
     err = float(np.hypot(*(np.asarray(profile.rho_deg) - truth)))
     (artifacts / "rho.json").write_text(json.dumps({
         "rho_calnn_deg": list(profile.rho_deg), "truth_deg": truth.tolist(), "error_deg": err,
@@ -113,11 +125,38 @@ def test_wizard_page_calibrates_a_biased_simulated_wearer(tmp_path, artifacts, m
     assert err < 0.2, (profile.rho_deg, truth)
     # Validation improved at every distance.
     val = report["validation"]
-    assert val["data"] == "simulated" and val["n_fixations"] == 8
+    assert val["data"] == "simulated" and val["n_fixations"] == 9
     for row in val["per_distance"]:
         assert row["after_calnn_deg"] < row["before_deg"], row
-    assert "CalNN" in texts["review"] and "50 cm" in texts["review"] and "80 cm" in texts["review"]
-    assert "paused" in texts["paused"]
+        assert row["after_geometry_deg"] < row["before_deg"], row
+    for d in ("50 cm", "65 cm", "80 cm"):
+        assert d in texts["review"]
+    assert "CalNN" in texts["review"] and "paused" in texts["paused"]
+    # The wearer's geometry: fitted, within its interval of the truth, shown, saved.
+    geo = report["geometry"]
+    eye0, _ = nominal_geometry("invisible")
+    true_geo = {"eye_x": sim_dev.eye_mm[0], "eye_y": sim_dev.eye_mm[1], "eye_z": sim_dev.eye_mm[2],
+                "gain": sim_wearer.gain}
+    assert geo["nominal_eye_mm"] == list(eye0) and geo["fit"]["n_distances"] == 3
+    assert {"eye_x", "gain"} <= set(geo["kept"]), geo["fit"]["candidates"]
+    inside = {k: geo["intervals"][k][0] <= true_geo[k] <= geo["intervals"][k][1]
+              for k in geo["kept"]}
+    (artifacts / "geometry.json").write_text(json.dumps({
+        "fitted": {k: geo["eye_mm"]["xyz".index(k[-1])] if k.startswith("eye") else geo["gain"]
+                   for k in geo["kept"]},
+        "intervals": {k: geo["intervals"][k] for k in geo["kept"]},
+        "truth": {k: true_geo[k] for k in geo["kept"]}, "inside": inside,
+        "validation_per_distance": val["per_distance"], "geometry_used": report["geometry_used"],
+        "geometry_note": report["geometry_note"]}, indent=1))
+    assert all(inside.values()), inside
+    assert "Geometry: eye" in texts["review"] and "gain" in texts["review"]
+    if report["geometry_used"]:
+        assert profile.method == "geometry" and profile.geometry is not None
+        assert profile.geometry.gain == pytest.approx(geo["gain"])
+        assert "Saved in the profile" in texts["review"]
+    else:   # the bundled nets validated better: ρ alone, and the page says why
+        assert profile.method == "calnn" and profile.geometry is None
+        assert report["geometry_note"] in texts["review"]
 
 
 def drive(page, url, artifacts, texts):
@@ -147,7 +186,7 @@ def drive(page, url, artifacts, texts):
     page.keyboard.press("+")                 # a bigger dot, a smaller inner ring
     page.keyboard.press("[")
     assert page.get_attribute("#dot", "r") == "6" and page.get_attribute("#inner-ring", "r") == "22"
-    page.wait_for_function(r"/calibration 6\//.test(document.getElementById('progress')"
+    page.wait_for_function(r"/calibration 11\//.test(document.getElementById('progress')"
                            ".textContent)", timeout=150_000)
     shot("4-calibration-at-80cm")
     page.wait_for_selector("body[data-phase=validate]", timeout=150_000)
