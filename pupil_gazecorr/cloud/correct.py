@@ -180,7 +180,12 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
         "intrinsics": export.camera.source,
         "intrinsics_check": None if icheck is None else icheck._asdict(),
         "model": model.identity() if isinstance(model, OnnxModel) else repr(model),
-        "profile": None if prof is None else {"name": prof.name, "rho_deg": list(prof.rho_deg)},
+        "profile": None if prof is None else {
+            "name": prof.name, "rho_deg": list(prof.rho_deg), "method": prof.method,
+            "geometry": None if prof.geometry is None else prof.geometry.to_dict(),
+            "migration_note": prof.migration_note},
+        "correction": ("physics (the wearer's geometry)" if not corrector.uses_net else
+                       "CorNN" + (" after the wearer's geometry" if corrector.geometry else "")),
         "fallback_distance_mm": fallback_distance_mm, "max_age_s": max_age_s, "fresh_s": fresh_s,
         "notes": notes,
     }

@@ -16,6 +16,8 @@ def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
                         help="figure of raw vs corrected error per distance (default: %(default)s)")
     parser.add_argument("--cornn", type=Path, help="CorNN .onnx (default: the bundled one)")
     parser.add_argument("--calnn", type=Path, help="CalNN .onnx (default: the bundled one)")
+    parser.add_argument("--calibration", choices=("geometry", "calnn"), default="geometry",
+                        help="correct with the wearer's fitted geometry (default) or ρ alone")
     parser.add_argument("--seconds", type=float, default=20.0,
                         help="about how long the evaluation runs (default: %(default)s)")
     parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt")

@@ -3,10 +3,15 @@
 What it does, end to end, on this machine alone:
 
 1. starts the simulated Companion (`pupil_gazecorr.companion.SimulatedDevice`: the real
-   realtime-API protocol on 127.0.0.1; a simulated wearer with a kappa-like bias and noise);
+   realtime-API protocol on 127.0.0.1; a simulated wearer with a kappa-like bias and noise,
+   whose eye sits off the device's nominal one (:data:`DEMO_EYE_OFFSET_MM`) and whose
+   spectacles give a gain of :data:`DEMO_GAIN`: not the wearer the nets were trained on);
 2. connects with the one-import drop-in `pupil_gazecorr.simple.Device` (bundled models);
 3. runs a short calibration: the simulated screen at three distances, a few targets each;
-   ρ from CalNN (paper Eq. 6) over the raw gaze of those fixations;
+   ρ from CalNN (paper Eq. 6) and the wearer's geometry (eye, gain, bias:
+   :func:`pupil_gazecorr.correction.geometry_fit.fit_geometry`) over those fixations; the
+   profile (schema v2) carries both, and the drop-in corrects with the geometry
+   (``--calibration calnn``: ρ alone, for comparison);
 4. steps the screen through 50–130 cm (a grid of targets at each distance), and for every
    fixation compares the raw and the corrected gaze with the target's direction;
 5. prints raw vs corrected accuracy per distance, writes a figure and (``--json``) the numbers.
@@ -31,12 +36,17 @@ import numpy as np
 from ..core.atomic import atomic_open, atomic_write_json
 from ..core.geometry import angular_error_deg, intersect_rays_plane, plane_from_pose, to_angular
 from ..core.offsets import rho_from_calnn
+from ..correction.geometry import WearerGeometry, nominal_geometry
+from ..correction.geometry_fit import fit_geometry
 from ..correction.profiles import Profile
 from ..correction.records import CORRECTED_STATUSES
 from ..models.loading import load_model
 
 DISTANCES_CM = (50, 65, 80, 100, 130)
 CALIBRATION_CM = (50, 80, 130)
+#: The simulated wearer's eye relative to the device's nominal one (mm) and gain.
+DEMO_EYE_OFFSET_MM = (-12.0, 5.0, 0.0)
+DEMO_GAIN = 0.97
 
 
 def target_grid(n: int, width_mm: float, height_mm: float) -> np.ndarray:
@@ -95,6 +105,11 @@ class _Session:
                 "target_mm": np.asarray(truth["target_mm"]),
                 "rvec": np.asarray(truth["screen_rvec"]), "tvec": np.asarray(truth["screen_tvec"])}
 
+    def raw_tan(self, fix: dict) -> np.ndarray:
+        """Raw gaze pixel → the camera ray (x', y') (nominal intrinsics)."""
+        ray = self.camera.pixels_to_rays(fix["raw_px"][None, :])[0]
+        return ray[:2] / ray[2]
+
     def raw_angles(self, fix: dict) -> np.ndarray:
         """Raw gaze pixel → ray (nominal intrinsics) → screen plane → (θ, φ, d)."""
         plane = plane_from_pose(fix["rvec"], fix["tvec"])
@@ -104,7 +119,8 @@ class _Session:
 
 
 def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: float,
-              calnn_path: Path | None = None) -> tuple[tuple[float, float], str, int]:
+              calnn_path: Path | None = None, rows_out: list | None = None
+              ) -> tuple[tuple[float, float], str, int]:
     """ρ (radians) from CalNN (paper Eq. 6) over a few fixations at three distances.
 
     Without a CalNN the stated fallback fits ρ through CorNN directly: with ρ = 0 the
@@ -133,6 +149,8 @@ def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: fl
             cor = fix["cor_ang"] if fix["cor_ang"] is not None else np.full(2, np.nan)
             rows.append((plane.normal, to_angular(fix["target_mm"]), session.raw_angles(fix), cm,
                          cor))
+            if rows_out is not None:
+                rows_out.append((fix["target_mm"], session.raw_tan(fix), plane.normal, cm * 10.0))
     if not rows:
         return (0.0, 0.0), "calibration got no fixations; rho = 0", 0
     normals = np.array([r[0] for r in rows])
@@ -151,6 +169,14 @@ def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: fl
                 f"direct fit through CorNN (CalNN unavailable: {missing})", int(ok.sum()))
     rho = rho_from_calnn(calnn, normals, tau, gamma, dist, robust="mad").offset
     return (float(rho[0]), float(rho[1])), "CalNN (paper Eq. 6)", len(rows)
+
+
+def fit_wearer(rows: list) -> WearerGeometry | None:
+    """The wearer's geometry from the calibration fixations (None without any)."""
+    if len(rows) < 2:
+        return None
+    tg, tan, nrm, dist = (np.array([r[k] for r in rows], float) for k in range(4))
+    return fit_geometry(tg, tan, nrm, dist, source=f"{len(rows)} demo calibration fixations")
 
 
 def evaluate(session: _Session, targets_per_distance: int, settle_s: float, dwell_s: float,
@@ -203,7 +229,7 @@ def write_figure(rows: list[dict], path: Path, title: str) -> None:
     if any(r["corrected_deg"] is not None for r in rows):
         cor = [np.nan if r["corrected_deg"] is None else r["corrected_deg"] for r in rows]
         cor_sd = [0 if r["corrected_sd_deg"] is None else r["corrected_sd_deg"] for r in rows]
-        ax.errorbar(d, cor, yerr=cor_sd, marker="s", capsize=3, label="corrected (CorNN + ρ)")
+        ax.errorbar(d, cor, yerr=cor_sd, marker="s", capsize=3, label="corrected")
     ax.set_xlabel("screen distance (cm)")
     ax.set_ylabel("angular error (deg), mean ± SD over fixations")
     ax.set_title(title, fontsize=9)
@@ -232,20 +258,40 @@ def run(args: argparse.Namespace) -> int:
     targets = len(target_grid(12 if args.seconds >= 15 else 6, 530.0, 300.0))
     per_fix = max(0.15, float(args.seconds) / (len(DISTANCES_CM) * targets))
     settle_s, dwell_s = 0.4 * per_fix, 0.6 * per_fix
-    world = SimWorld(seed=args.seed)
+    from ..sim.model import DeviceModel, Wearer
+
+    eye0, z0 = nominal_geometry("invisible")
+    device = DeviceModel(eye_mm=tuple(e + d for e, d in zip(eye0, DEMO_EYE_OFFSET_MM)), z0_mm=z0)
+    world = SimWorld(device=device, wearer=Wearer("sim", bias_deg=(1.2, -0.6), gain=DEMO_GAIN,
+                                                  noise_deg=0.2), seed=args.seed)
+    use_geometry = getattr(args, "calibration", "geometry") == "geometry"
+    geometry = None
     t0 = time.monotonic()
     with SimulatedDevice(transport=args.transport, world=world) as sim:
         print(f"simulated Companion at {sim.address}:{sim.port} ({args.transport}); "
-              f"wearer bias {world.wearer.bias_deg} deg, noise {world.wearer.noise_deg} deg RMS")
+              f"wearer bias {world.wearer.bias_deg} deg, noise {world.wearer.noise_deg} deg RMS, "
+              f"eye {tuple(round(v, 1) for v in device.eye_mm)} mm (nominal {eye0}), "
+              f"gain {world.wearer.gain}")
         client, corrected, reason = _connect(sim, args.cornn)
         try:
             session = _Session(sim, client, corrected)
             if corrected:
-                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn)
-                client.set_profile(Profile("demo-wearer", rho_rad=rho, method="calnn",
-                                           n_calibration_fixations=n_cal, notes=how))
+                cal_rows: list = []
+                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn, cal_rows)
+                geometry = fit_wearer(cal_rows)
+                kept = geometry if use_geometry and geometry is not None \
+                    and not geometry.fit.get("fallback") else None
+                client.set_profile(Profile("demo-wearer", rho_rad=rho,
+                                           method="geometry" if kept else "calnn",
+                                           n_calibration_fixations=n_cal, notes=how,
+                                           geometry=kept))
                 print(f"calibration: {how}, {n_cal} fixations at {list(CALIBRATION_CM)} cm, "
                       f"rho = ({math.degrees(rho[0]):+.2f}, {math.degrees(rho[1]):+.2f}) deg")
+                if geometry is not None:
+                    print(f"geometry: eye ({', '.join(f'{v:.1f}' for v in geometry.eye_mm)}) mm, "
+                          f"gain {geometry.gain:.3f}, kept [{', '.join(geometry.kept) or 'bias'}]"
+                          + ("; used" if kept else
+                             f"; not used ({geometry.fit.get('fallback') or '--calibration calnn'})"))
             else:
                 rho, how, n_cal = (0.0, 0.0), "none (stream is raw)", 0
                 print(f"RAW STREAM, NOT CORRECTED: {reason}")
@@ -278,8 +324,13 @@ def run(args: argparse.Namespace) -> int:
                       "wearer; calibration targets are at other screen positions"),
             "correction_unavailable_reason": None if corrected else reason,
             "calibration": {"method": how, "n_fixations": n_cal,
-                            "rho_deg": [math.degrees(rho[0]), math.degrees(rho[1])]},
-            "wearer": world.wearer.to_dict(), "per_distance": rows,
+                            "rho_deg": [math.degrees(rho[0]), math.degrees(rho[1])],
+                            "geometry": None if geometry is None else geometry.to_dict(),
+                            "correction": ("geometry" if use_geometry and geometry is not None
+                                           and not geometry.fit.get("fallback") else "calnn")},
+            "wearer": world.wearer.to_dict(), "device": {"eye_mm": list(device.eye_mm),
+                                                         "nominal_eye_mm": list(eye0)},
+            "per_distance": rows,
             "elapsed_s": round(elapsed, 2)})
         print(f"json: {args.json}")
     print(f"done in {elapsed:.1f} s")

@@ -4,7 +4,7 @@ Schema v2 adds ``geometry`` (:class:`~.geometry.WearerGeometry`: the wearer's ey
 camera frame, gain, bias, their intervals, which parameters the fit kept, the device and
 the nominal geometry it is relative to; ``null`` for a ρ-only profile). A v1 file is read
 as v2 with ``geometry: null`` and ``migrated_from: 1`` (:data:`V1_MIGRATION_NOTE` says so,
-once per file, through :mod:`logging`); keys this version does not know are kept in
+at each read, through :mod:`logging` at WARNING); keys this version does not know are kept in
 ``extra`` and written back, never dropped.
 
 One JSON file per wearer in ``user_config_dir("pupil-gazecorr")/profiles/<name>.json``
@@ -167,7 +167,7 @@ class Profile:
             if "geometry" in kwargs:
                 raise ProfileError(f"{where}: a schema v1 profile cannot have 'geometry'")
             kwargs["migrated_from"] = 1
-            _log.info("%s: %s", where, V1_MIGRATION_NOTE)
+            _log.warning("%s: %s", where, V1_MIGRATION_NOTE)
         elif isinstance(data.get("migrated_from"), int):
             kwargs["migrated_from"] = data["migrated_from"]
         if "name" not in kwargs or "rho_rad" not in kwargs:

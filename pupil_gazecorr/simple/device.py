@@ -153,7 +153,9 @@ class Device(_orig.Device):
         corrector = self._corrector
         if corrector is None:
             return
-        if prof is not None and prof.model and not prof.matches_model(corrector.cornn):
+        # (a profile whose geometry corrects without CorNN does not depend on the model)
+        if prof is not None and prof.model and corrector.uses_net \
+                and not prof.matches_model(corrector.cornn):
             warnings.warn(f"pupil_gazecorr: profile {prof.name!r} was made with model "
                           f"{prof.model.get('version')!r} ({str(prof.model.get('sha256'))[:12]}), "
                           f"not the loaded CorNN: recalibrate for best accuracy",

@@ -35,9 +35,17 @@ def test_demo_runs_and_reports_raw_and_corrected_per_distance(tmp_path, artifact
     raw = np.array([r["raw_deg"] for r in rows])
     assert np.all(np.isfinite(raw)) and raw[0] > raw[-1] + 1.0  # parallax shrinks with distance
     assert all(r["n_fixations"] > 0 for r in rows)
+    # the simulated wearer is not the nominal one: eye off the nominal eye, gain ≠ 1
+    assert report["device"]["eye_mm"] != report["device"]["nominal_eye_mm"]
+    assert report["wearer"]["gain"] != 1.0
     if report["corrected"]:
         cor = np.array([r["corrected_deg"] for r in rows])
         assert np.all(cor < raw[0]) and cor[0] < 0.5 * raw[0]
+        cal = report["calibration"]
+        geo = cal["geometry"]
+        assert geo is not None and geo["fit"]["n_distances"] == 3
+        if cal["correction"] == "geometry":
+            assert geo["fit"]["fallback"] is None
     else:  # no models installed: the demo must say the stream is raw, not pretend
         assert "RAW STREAM, NOT CORRECTED" in proc.stdout
         assert all(r["corrected_deg"] is None for r in rows)
