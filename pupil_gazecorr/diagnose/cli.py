@@ -21,6 +21,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", action="store_true",
                         help="DATASET is a Pupil Cloud export: compare the simulator's "
                              "sample-level noise model with its gaze during fixations")
+    parser.add_argument("--write-profile", metavar="NAME",
+                        help="fit the wearer's geometry on these fixations and save it as "
+                             "profile NAME (schema v2) for the drop-in and correct-recording")
+    parser.add_argument("--wearer", help="whose profile --write-profile writes (needed when "
+                                         "the dataset has several wearers)")
     parser.add_argument("--quiet", action="store_true", help="no text report on stdout")
     parser.set_defaults(func=run)
 
@@ -43,6 +48,10 @@ def run(args: argparse.Namespace) -> int:
             raise FormatError(f"--effects: unknown effect(s) {', '.join(unknown)}; known: "
                               f"{', '.join(sorted(EFFECTS))}")
     ds = read_dataset(args.dataset)
+    if getattr(args, "write_profile", None):  # checked before the search, written after
+        from ..correction.profiles import profile_path
+
+        profile_path(args.write_profile)
     if len(ds) < 20:
         raise FormatError(f"{args.dataset}: only {len(ds)} fixations; the diagnosis needs "
                           "at least 20")
@@ -58,6 +67,13 @@ def run(args: argparse.Namespace) -> int:
         report.save_model(args.save_model, dg, source=str(args.dataset))
     if not args.quiet:
         sys.stdout.write(report.to_text(rep))
+    if getattr(args, "write_profile", None):
+        from .to_profile import write_profile
+
+        path, prof = write_profile(ds, args.write_profile, args.wearer)
+        g = prof.geometry
+        print(f"profile {prof.name}: eye ({', '.join(f'{v:.1f}' for v in g.eye_mm)}) mm, gain "
+              f"{g.gain:.3f}, kept [{', '.join(g.kept) or 'bias only'}] -> {path}")
     return 0
 
 

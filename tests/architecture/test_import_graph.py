@@ -33,7 +33,7 @@ ALLOWED: dict[str, set[str]] = {
     "cloud": {"core", "models", "screen", "correction", "cloud"},
     "sim": {"core", "screen", "cloud", "sim"},
     "evaluation": {"core", "models", "screen", "correction", "sim", "evaluation"},
-    "diagnose": {"core", "sim", "diagnose"},
+    "diagnose": {"core", "sim", "correction", "diagnose"},
     "companion": {"core", "models", "screen", "correction", "simple", "sim", "companion"},
     "bench": {"core", "models", "screen", "correction", "sim", "bench"},
     # the package face and the command-line dispatcher (which imports areas by name, lazily)
