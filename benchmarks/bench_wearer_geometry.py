@@ -22,7 +22,6 @@ Run: ``python benchmarks/bench_wearer_geometry.py [--wearers 12] [--seed 0] [--j
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -74,11 +73,11 @@ def geometry_cohort(kind: str, n_wearers: int = 12, seed: int = 0, field_sd_deg:
 
 def run(kind: str, n_wearers: int, seed: int, field_sd: float) -> dict:
     from pupil_gazecorr.evaluation import harness
-    from pupil_gazecorr.evaluation.registry import METHODS as REG
-    from pupil_gazecorr.evaluation.registry import EvalContext, register_method
 
     # the entry points of a fresh checkout may not be installed yet: register directly
     from pupil_gazecorr.evaluation.methods import geometry as gm
+    from pupil_gazecorr.evaluation.registry import METHODS as REG
+    from pupil_gazecorr.evaluation.registry import EvalContext, register_method
     if "geometry" not in REG:
         register_method("geometry", gm.method_geometry)
         register_method("geometry+cornn", gm.method_geometry_cornn)

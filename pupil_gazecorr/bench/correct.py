@@ -3,7 +3,9 @@
 Per sample, :meth:`GazeCorrector.correct` (cached pose, bundled CorNN) and a bare
 ``session.run`` on one prepared (1, 6) float32 row are timed interleaved (sample by
 sample) so that machine load hits both alike; the batch path against bare onnxruntime
-on the same (N, 6) inputs, in thread CPU time, best of repeats.
+on the same (N, 6) inputs, in thread CPU time, best of repeats. The same for a wearer with
+a fitted geometry (profile schema v2): stage ``physics`` (no net call) and
+``physics+cornn`` (the geometry stage, then CorNN), interleaved in the same loop.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ import numpy as np
 from ..core.camera import CameraModel
 from ..core.geometry import rotation_from_rvec
 from ..correction.corrector import GazeCorrector, ModelSource
+from ..correction.geometry import WearerGeometry, nominal_geometry
 from ..correction.planes import plane_context
+from ..correction.profiles import Profile
 from ..models.loading import load_model
 from ..screen.pose import KnownPose
 from ..sim.model import DeviceModel, Wearer, simulate_gaze_pixels
@@ -44,6 +48,12 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     px = simulate_gaze_pixels(targets, 0.0, DeviceModel(), Wearer(noise_deg=0.2), rng)
     now = time.time_ns()
     corr.update_pose(pose, now)
+    eye0, _ = nominal_geometry()
+    geo = {stage: corr.with_profile(Profile("bench", rho_rad=corr.rho_rad, geometry=WearerGeometry(
+        eye_mm=(eye0[0] - 12.0, eye0[1] + 5.0, eye0[2] + 3.0), gain=0.96,
+        bias_rad=tuple(math.radians(v) for v in rho_deg), stage=stage,
+        kept=("eye_x", "eye_y", "eye_z", "gain")))) for stage in ("physics", "physics+cornn")}
+    g_phys, g_net = geo["physics"], geo["physics+cornn"]
 
     sess = cornn.session
     in_name, out_names = sess.get_inputs()[0].name, [sess.get_outputs()[0].name]
@@ -51,12 +61,16 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     plane_n = plane_context(pose, float(cam.camera_matrix[0, 0]))
     one = np.array([[plane_n.nx, plane_n.ny, plane_n.nz, 0.1, 0.05, 600.0]], np.float32)
     perf = time.perf_counter
-    for k in range(300):  # warm-up both paths
+    for k in range(300):  # warm-up every path
         corr.correct(xs[k % n_samples], ys[k % n_samples], timestamp_ns=now)
+        g_phys.correct(xs[k % n_samples], ys[k % n_samples], timestamp_ns=now)
+        g_net.correct(xs[k % n_samples], ys[k % n_samples], timestamp_ns=now)
         sess.run(out_names, {in_name: one})
     t_corr = np.empty(n_samples)
     t_onnx = np.empty(n_samples)
     c_corr = np.empty(n_samples)
+    t_gp = np.empty(n_samples)
+    t_gn = np.empty(n_samples)
     statuses: dict[str, int] = {}
     cpu = time.thread_time
     for k in range(n_samples):
@@ -67,11 +81,18 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
         c1 = cpu()
         sess.run(out_names, {in_name: one})
         t2 = perf()
+        g_phys.correct(xs[k], ys[k], timestamp_ns=now)
+        t3 = perf()
+        g_net.correct(xs[k], ys[k], timestamp_ns=now)
+        t4 = perf()
         t_corr[k], t_onnx[k], c_corr[k] = t1 - t0, t2 - t1, c1 - c0
+        t_gp[k], t_gn[k] = t3 - t2, t4 - t3
         statuses[rec.status] = statuses.get(rec.status, 0) + 1
     t_corr *= 1e6
     t_onnx *= 1e6
     c_corr *= 1e6
+    t_gp *= 1e6
+    t_gn *= 1e6
 
     pb = px[:batch]
     # The bare reference runs on exactly the inputs the pipeline gives the model
@@ -91,21 +112,31 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     # Batch calls last tens of ms: on a shared machine the scheduler preempts them, so
     # they are timed in this thread's CPU time (onnxruntime with one intra-op thread runs
     # in the calling thread), best of the repeats, interleaved.
-    tb, to = [], []
+    tb, to, tg, tgn = [], [], [], []
     for _ in range(batch_repeats):
         t0 = cpu()
         corr.correct_batch(pb, pose)
         t1 = cpu()
         sess.run(out_names, {in_name: x6})
         t2 = cpu()
+        g_phys.correct_batch(pb, pose)
+        t3 = cpu()
+        g_net.correct_batch(pb, pose)
+        t4 = cpu()
         tb.append(t1 - t0)
         to.append(t2 - t1)
+        tg.append(t3 - t2)
+        tgn.append(t4 - t3)
     res = {
         "correct_us_p50": float(np.percentile(t_corr, 50)),
         "correct_us_p99": float(np.percentile(t_corr, 99)),
         "correct_us_p99_cpu": float(np.percentile(c_corr, 99)),
         "onnx_us_p50": float(np.percentile(t_onnx, 50)),
         "onnx_us_p99": float(np.percentile(t_onnx, 99)),
+        "geometry_us_p50": float(np.percentile(t_gp, 50)),
+        "geometry_cornn_us_p50": float(np.percentile(t_gn, 50)),
+        "geometry_batch_per_s": batch / min(tg),
+        "geometry_cornn_batch_per_s": batch / min(tgn),
         "batch_per_s": batch / min(tb),
         "onnx_batch_per_s": batch / min(to),
         "per_sample_n": n_samples, "batch_n": batch, "batch_repeats": batch_repeats,
@@ -119,4 +150,10 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     res["correct_over_onnx_p50"] = res["correct_us_p50"] / res["onnx_us_p50"]
     res["overhead_us_p50"] = res["correct_us_p50"] - res["onnx_us_p50"]
     res["batch_over_onnx"] = res["batch_per_s"] / res["onnx_batch_per_s"]
+    # the wearer's geometry: physics alone (no net: below 1 is expected) and before CorNN
+    res["geometry_over_onnx_p50"] = res["geometry_us_p50"] / res["onnx_us_p50"]
+    res["geometry_cornn_over_onnx_p50"] = res["geometry_cornn_us_p50"] / res["onnx_us_p50"]
+    res["geometry_cornn_over_correct_p50"] = res["geometry_cornn_us_p50"] / res["correct_us_p50"]
+    res["geometry_cornn_batch_over_onnx"] = (res["geometry_cornn_batch_per_s"]
+                                             / res["onnx_batch_per_s"])
     return res

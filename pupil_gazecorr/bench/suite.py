@@ -17,8 +17,12 @@ Measures, on this machine, single-threaded:
   its reference (plain OpenCV detection, ``pose_bench_ref_detect_ms_p50``) — the package's
   :mod:`pupil_gazecorr.bench.pose`, so an installed package and a checkout measure the same.
 
+- ``geometry_*``: the same for a wearer with a fitted geometry (profile schema v2):
+  ``geometry_us_p50`` stage ``physics`` (no net call), ``geometry_cornn_us_p50`` stage
+  ``physics+cornn``, their ratios to ``onnx_us_p50`` and the batch throughputs.
+
 Ratios and targets (issue 4): ``correct_over_onnx_p50`` ≤ 1.5, ``correct_us_p99`` ≤ 1000,
-``batch_over_onnx`` ≥ 0.8, ``pose_ms_p50`` ≤ 10.
+``batch_over_onnx`` ≥ 0.8, ``pose_ms_p50`` ≤ 10; issue 12: ``geometry_cornn_over_onnx_p50`` ≤ 1.5.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from ..correction.corrector import ModelSource
 from .correct import bench_correct
 from .pose import bench_pose
 
-TARGETS = {"correct_over_onnx_p50": ("<=", 1.5), "correct_us_p99": ("<=", 1000.0),
+TARGETS = {"correct_over_onnx_p50": ("<=", 1.5),
+           "geometry_cornn_over_onnx_p50": ("<=", 1.5), "correct_us_p99": ("<=", 1000.0),
            "correct_us_p99_cpu": ("<=", 1000.0), "batch_over_onnx": (">=", 0.8),
            "pose_ms_p50": ("<=", 10.0), "pose_cpu_ms_p50": ("<=", 10.0)}
 

@@ -8,8 +8,9 @@ held-out fixations (K-fold cross-validation, error = paper Eq. 7 of the inverted
 one standard error (paired) of the best is kept. Intervals are *simultaneous* 95 % Wald
 intervals over the fitted parameters (Bonferroni, Student-t on the residual degrees of
 freedom) from the Gauss–Newton covariance scaled by the residual variance: a profile
-shows all of them at once, so all of them together should cover the truth 95 % of the time. With too few fixations or
-distances, only the bias is fitted and the result says why (``fit.fallback``).
+shows all of them at once, so all of them together should cover the truth 95 % of the time.
+With too few fixations or distances, only the bias is fitted and the result says why
+(``fit.fallback``).
 
 Used by the calibration wizard, the ``cornn+geometry`` evaluation method and
 ``gazecorr diagnose --write-profile``; numpy + scipy, vectorised.

@@ -13,7 +13,7 @@ import pytest
 
 from pupil_gazecorr.cli import main
 from pupil_gazecorr.core.device import NOMINAL_EYE_MM
-from pupil_gazecorr.core.geometry import angular_error_deg, to_angular
+from pupil_gazecorr.core.geometry import to_angular
 from pupil_gazecorr.correction import Profile, save_profile
 from pupil_gazecorr.correction.geometry import WearerGeometry
 from pupil_gazecorr.sim.model import DeviceModel, Wearer

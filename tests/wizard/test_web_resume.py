@@ -48,7 +48,8 @@ def test_web_mode_resumes_an_interrupted_session(tmp_path, quick_config, model_d
 
     env = {**os.environ, "GAZECORR_CONFIG_DIR": str(tmp_path / "cfg"), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "calibration_wizard.cli", "--simulate", "--no-browser", "--quick",
-           "--distances", "500,800", "--window-s", "0.4", "--settle-s", "0.3", "--session-dir", str(session_dir),
+           "--distances", "500,800", "--window-s", "0.4", "--settle-s", "0.3",
+           "--session-dir", str(session_dir),
            "--report", str(tmp_path / "report.json"),
            "--calnn", str(model_dir / "calnn.onnx"), "--cornn", str(model_dir / "cornn.onnx")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
