@@ -46,7 +46,7 @@ from . import geometry as geometry_mod
 from . import rho as rho_mod
 from .fixations import StabilityCriteria, check_stability, reject_outliers
 from .journal import Journal
-from .plan import CAL_FRACTIONS, VAL_FRACTIONS, Target, make_plan, plan_key
+from .plan import GEOMETRY_CAL_FRACTIONS, GEOMETRY_VAL_FRACTIONS, Target, make_plan, plan_key
 from .screen_geometry import ScreenGeometry
 from .source import DeviceLost, Sample, Source, facing_pose, screen_point
 
@@ -80,8 +80,10 @@ class WizardConfig:
     ----------
     session_dir : where the journal, report and (by default) the profile go.
     screen : the measured screen geometry.
-    distances_mm : viewing distances; one when the wearer cannot move.
-    cal_fractions, val_fractions : target positions as fractions of the screen size.
+    distances_mm : viewing distances (≥ 3 to fit the wearer's geometry); one when the
+        wearer cannot move.
+    cal_fractions, val_fractions : target positions as fractions of the screen size
+        (default: 7 + 3 per distance, 30 fixations at 3 distances).
     window_s : length of the recorded window per target.
     settle_s : time after a target appears before samples count (saccade latency + lag).
     criteria : stability thresholds.
@@ -98,9 +100,9 @@ class WizardConfig:
 
     session_dir: Path
     screen: ScreenGeometry
-    distances_mm: tuple[float, ...] = (500.0, 800.0)
-    cal_fractions: tuple = CAL_FRACTIONS
-    val_fractions: tuple = VAL_FRACTIONS
+    distances_mm: tuple[float, ...] = (500.0, 650.0, 800.0)
+    cal_fractions: tuple = GEOMETRY_CAL_FRACTIONS
+    val_fractions: tuple = GEOMETRY_VAL_FRACTIONS
     window_s: float = 1.0
     settle_s: float = 0.4
     criteria: StabilityCriteria = field(default_factory=StabilityCriteria)

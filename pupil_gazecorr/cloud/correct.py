@@ -180,6 +180,7 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
         "intrinsics": export.camera.source,
         "intrinsics_check": None if icheck is None else icheck._asdict(),
         "model": model.identity() if isinstance(model, OnnxModel) else repr(model),
+        "model_migration_note": getattr(model, "migration_note", None),
         "profile": None if prof is None else {
             "name": prof.name, "rho_deg": list(prof.rho_deg), "method": prof.method,
             "geometry": None if prof.geometry is None else prof.geometry.to_dict(),

@@ -106,6 +106,9 @@ class GazeCorrector:
         Kept for callers that derive ρ here; not used per sample.
     profile : Profile, optional
         The wearer profile; its ``rho_rad`` is added before re-projection. Default ρ = 0.
+        A profile with a ``geometry`` (schema v2) adds the physics stage; with stage
+        ``physics`` the geometry's bias is the wearer offset and ρ is not applied (no net
+        runs), with ``physics+cornn`` ρ is added after the re-expression as usual.
     layout : MarkerLayout, optional
         The screen's marker layout; stored for the callers that detect poses.
     fallback : Plane or pose, optional

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import threading
 from pathlib import Path
@@ -25,6 +26,7 @@ from ..core.errors import ModelError
 from . import contract as mc
 
 FloatArray = npt.NDArray[np.float64]
+_log = logging.getLogger(__name__)
 
 #: Where the training engineer's exporter puts the bundled models (with their cards).
 BUNDLED_DIR = Path(__file__).resolve().parent / "assets"
@@ -120,6 +122,7 @@ class OnnxModel:
             self.migration_note = (f"{self.path.name}: model contract v1 states no training "
                                    f"geometry; the nominal one is assumed (eye {g['eye_mm']} mm, "
                                    f"Z0 {g['z0_mm']:g} mm). Re-export it for contract v2.")
+            _log.info("%s", self.migration_note)
         else:
             self.geometry = self.metadata[mc.META_GEOMETRY]
         self._check_io()
