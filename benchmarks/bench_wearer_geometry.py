@@ -12,7 +12,8 @@ calibration targets per distance = 45 per wearer, the other 355 are the test set
 ``oracle`` (the true model inverted: the floor), ``cornn+calnn`` (bundled pair),
 ``geometry`` (per-wearer fit on the calibration split, physics stage — the runtime
 default), ``geometry+cornn`` (the same fit, re-expressed as the nominal wearer, CalNN ρ,
-bundled CorNN). Reported: mean error overall, per distance, per wearer, and the ratio to
+bundled CorNN), ``geometry@wizard`` (the fit on the wizard's budget only: 21 of the
+calibration fixations, at 50, 65 and 80 cm; tested at all five distances). Reported: mean error overall, per distance, per wearer, and the ratio to
 the oracle. Acceptance (issue 12): ``geometry`` ≤ 1.15 × oracle overall and at 50 cm on
 ``spread``; on ``nominal`` no worse than ``cornn+calnn``.
 
@@ -30,7 +31,23 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-METHODS = ("oracle", "cornn+calnn", "geometry", "geometry+cornn")
+METHODS = ("oracle", "cornn+calnn", "geometry", "geometry+cornn", "geometry@wizard")
+#: The wizard's budget: 7 targets (corners, left/right middle, centre of the 3 × 3) at
+#: 50, 65 and 80 cm = 21 calibration fixations; tested at every distance (50–130 cm).
+WIZARD_DISTANCES_MM = (500.0, 650.0, 800.0)
+
+
+def method_geometry_wizard(calib, test, context=None):
+    """``geometry`` calibrated on the wizard's budget only (21 fixations, 50–80 cm)."""
+    import numpy as np
+
+    from pupil_gazecorr.evaluation.methods import geometry as gm
+
+    fx = calib.fixations
+    col, row = fx["target_col"].to_numpy(), fx["target_row"].to_numpy()
+    keep = (np.isin(fx["distance_mm"].to_numpy(), WIZARD_DISTANCES_MM)
+            & ~((col == 4) & np.isin(row, (0, 7))))      # the 3 × 3 less top/bottom middle
+    return gm.correct_with_geometry(test, gm.fit_dataset(calib.subset(keep)))
 
 
 def geometry_cohort(kind: str, n_wearers: int = 12, seed: int = 0, field_sd_deg: float = 0.0,
@@ -81,6 +98,7 @@ def run(kind: str, n_wearers: int, seed: int, field_sd: float) -> dict:
     if "geometry" not in REG:
         register_method("geometry", gm.method_geometry)
         register_method("geometry+cornn", gm.method_geometry_cornn)
+    register_method("geometry@wizard", method_geometry_wizard)
     ds, truth = geometry_cohort(kind, n_wearers, seed, field_sd)
     t0 = time.perf_counter()
     res = harness.evaluate(ds, METHODS, EvalContext(truth=truth))
