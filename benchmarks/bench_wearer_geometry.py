@@ -7,15 +7,15 @@ Cohorts (simulated, the pinned forward model; desk grid 10 × 8 targets at 50, 6
 - ``offset``: every wearer's eye (+10, +20, +10) mm off nominal;
 - ``spread``: each wearer's eye nominal + N(0, 4 mm) per axis, gain U(0.95, 1.05).
 
-Methods, all in the same run on the same data and split (the evaluation's: 3 × 3
-calibration targets per distance = 45 per wearer, the other 355 are the test set):
-``oracle`` (the true model inverted: the floor), ``cornn+calnn`` (bundled pair),
-``geometry`` (per-wearer fit on the calibration split, physics stage — the runtime
-default), ``geometry+cornn`` (the same fit, re-expressed as the nominal wearer, CalNN ρ,
-bundled CorNN), ``geometry@wizard`` (the fit on the wizard's budget only: 21 of the
-calibration fixations, at 50, 65 and 80 cm; tested at all five distances). Reported: mean error overall, per distance, per wearer, and the ratio to
-the oracle. Acceptance (issue 12): ``geometry`` ≤ 1.15 × oracle overall and at 50 cm on
-``spread``; on ``nominal`` no worse than ``cornn+calnn``.
+Methods, all in the same run on the same data and split (the evaluation's: 3 × 3 calibration
+targets per distance = 45 per wearer, the other 355 are the test set): ``oracle`` (the true
+model inverted: the floor), ``cornn+calnn`` (bundled pair), ``geometry`` (per-wearer fit on
+the calibration split, physics stage — the runtime default), ``geometry+cornn`` (the same
+fit, re-expressed as the nominal wearer, CalNN ρ, bundled CorNN), ``geometry@wizard`` (the
+fit on the wizard's budget only: 21 of the calibration fixations, at 50, 65 and 80 cm;
+tested at all five distances). Reported: mean error overall, per distance, per wearer, and
+the ratio to the oracle. Acceptance (issue 12): ``geometry`` ≤ 1.15 × oracle overall and at
+50 cm on ``spread``; on ``nominal`` no worse than ``cornn+calnn``.
 
 Run: ``python benchmarks/bench_wearer_geometry.py [--wearers 12] [--seed 0] [--json OUT]``.
 """

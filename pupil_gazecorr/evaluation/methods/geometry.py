@@ -14,8 +14,6 @@ Nominal intrinsics (``meta.json``), each fixation's own screen plane, as ``cornn
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import numpy.typing as npt
 
@@ -67,4 +65,4 @@ def method_geometry_cornn(calib: Dataset, test: Dataset, context: EvalContext | 
     tan = correct_tan(np.tan(g[:, 0]), np.tan(g[:, 1]), calib.normals(), nq, geom)
     rho = rho_from_calnn(_model("calnn"), calib.normals(), calib.target_angular(),
                          np.arctan(tan), calib.distances_mm()).offset
-    return correct_with_geometry(test, replace(geom), (float(rho[0]), float(rho[1])))
+    return correct_with_geometry(test, geom, (float(rho[0]), float(rho[1])))
