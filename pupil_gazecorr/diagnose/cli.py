@@ -1,5 +1,8 @@
 """``gazecorr diagnose DATASET [--json OUT] [--figures DIR] [--save-model OUT]``.
 
+``gazecorr diagnose TABLE.csv`` (a file: an accuracy table) fits the device geometry to it
+(``table_cli``, ``table_fit``).
+
 ``gazecorr diagnose EXPORT --noise [--json OUT] [--figures DIR]`` studies the sample-level
 gaze noise of a Pupil Cloud export (gaze.csv + fixations.csv) instead.
 """
@@ -22,6 +25,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="DATASET is a Pupil Cloud export: compare the simulator's "
                              "sample-level noise model with its gaze during fixations")
     parser.add_argument("--quiet", action="store_true", help="no text report on stdout")
+    from .table_cli import add_arguments   # DATASET may be an accuracy table (a file)
+
+    add_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -35,6 +41,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.noise:
         return _run_noise(args)
+    from pathlib import Path
+
+    if Path(args.dataset).is_file():   # an accuracy table (diagnose.table_fit)
+        from .table_cli import run_table
+
+        return run_table(args)
     effects = None
     if args.effects:
         effects = [e.strip() for e in args.effects.split(",") if e.strip()]

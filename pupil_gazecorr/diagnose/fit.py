@@ -163,7 +163,7 @@ def predict(data: FixationData, effect: str | None, values: npt.ArrayLike,
     read back through the nominal one, so an intrinsics mismatch shows as it would.
     """
     dev, w = model_for(data.camera, effect, values)
-    ideal = eye_angles(data.targets_mm, dev.eye_mm)
+    ideal = eye_angles(dev.perceived_targets(data.targets_mm), dev.eye_mm)
     g = w.gain * ideal + w.bias_rad(ideal[:, 0], ideal[:, 1], data.t_s)
     g = g + np.radians(offsets_deg)[data.wearer_idx]
     pts = dev.gaze_points(g[:, 0], g[:, 1])

@@ -89,6 +89,10 @@ def _intrinsics(dev: DeviceModel, w: Wearer, v: np.ndarray):
                                                      source="true-intrinsics")), w
 
 
+def _near(dev: DeviceModel, w: Wearer, v: np.ndarray):
+    return dev.replace(near_mm=float(v[0])), w
+
+
 def _drift(dev: DeviceModel, w: Wearer, v: np.ndarray):
     base = np.asarray(w.drift_deg_per_min, dtype=np.float64)
     return dev, w.replace(drift_deg_per_min=(float(base[0] + v[0]), float(base[1] + v[1])))
@@ -137,6 +141,16 @@ EFFECTS: dict[str, Effect] = {
             "Residual grows linearly with time since the session start, in a fixed direction, "
             "whatever the target's position or distance.",
             _drift),
+        Effect(
+            "near_depth", ("near_mm",), ("mm",), (0.0,), ((100.0, 250.0),),
+            "The device's gaze estimate never converges nearer than a nearest depth: it was "
+            "made for targets beyond it, so for a nearer target it reports gaze as if the "
+            "target sat about that far along the same camera ray (soft maximum "
+            "(z⁸ + near⁸)^(1/8)). Measured on Pupil Invisible and Neon, whose parallax stops "
+            "growing below ≈ 15–17 cm (Niehorster et al., submitted; docs/real-data.md).",
+            "Nothing beyond ≈ 1.5 × near; nearer, the parallax residual stops growing and "
+            "stays at the value of depth ≈ near (a plateau), along the eye's offset.",
+            _near, signed=False),
     )
 }
 

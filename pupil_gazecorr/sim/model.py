@@ -10,6 +10,12 @@ A fixation on target ``t`` (camera frame, mm):
 3. the device reports the point on that ray at depth ``z = Z0`` (its implicit depth),
    projected to pixels with the device's *true* intrinsics.
 
+A device may also have a *nearest depth* ``near_mm`` (the ``near_depth`` effect): its gaze
+estimate never converges nearer than that, so a target at depth z is seen by the device as
+the point on the same camera ray at the soft maximum ``(z⁸ + near⁸)^(1/8)``. The measured
+parallax of Pupil Invisible and Neon stops growing below ≈ 15–17 cm (Niehorster,
+Pettenella, Marano, Carminati, Merigo & Nyström, submitted; docs/real-data.md).
+
 Everything is vectorised over fixations. Nothing here reads a dataset's ``truth.json``;
 parameters come in as objects.
 """
@@ -22,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.camera import CameraModel
-from ..core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM
+from ..core.device import NEAR_SHARPNESS, NOMINAL_EYE_MM, NOMINAL_NEAR_MM, NOMINAL_Z0_MM
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,22 +46,51 @@ class DeviceModel:
         Cyclopean eye in the camera frame (Invisible estimate (65, 5, −25) mm).
     z0_mm : float
         Implicit depth: the device's gaze mapping is right for targets at ``z = z0_mm``.
+    near_mm : float
+        Nearest depth the device's gaze estimate converges to (0: none): targets nearer
+        than this are seen as if at about this depth along their camera ray.
     """
 
     camera: CameraModel = field(default_factory=CameraModel.invisible_default)
     eye_mm: tuple[float, float, float] = NOMINAL_EYE_MM
     z0_mm: float = NOMINAL_Z0_MM
+    near_mm: float = NOMINAL_NEAR_MM
 
     def replace(self, **changes) -> DeviceModel:
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return {"camera": self.camera.to_dict(), "eye_mm": list(self.eye_mm), "z0_mm": self.z0_mm}
+        return {"camera": self.camera.to_dict(), "eye_mm": list(self.eye_mm), "z0_mm": self.z0_mm,
+                "near_mm": self.near_mm}
 
     @classmethod
     def from_dict(cls, d: dict) -> DeviceModel:
+        # files written before the near-depth limit existed have no "near_mm": no limit
         return cls(CameraModel.from_dict(d["camera"], source=d["camera"].get("source", "dict")),
-                   tuple(float(v) for v in d["eye_mm"]), float(d["z0_mm"]))
+                   tuple(float(v) for v in d["eye_mm"]), float(d["z0_mm"]),
+                   float(d.get("near_mm", 0.0)))
+
+    @classmethod
+    def for_device(cls, name: str, camera: CameraModel | None = None) -> DeviceModel:
+        """The registry's measured geometry of a device (``core.device.device_spec``)."""
+        from ..core.device import device_spec
+
+        spec = device_spec(name)
+        if camera is None:
+            camera = spec.default_camera()
+        return cls(camera, spec.eye_mm, spec.z0_mm, spec.near_mm)
+
+    def perceived_targets(self, targets_mm: npt.ArrayLike) -> FloatArray:
+        """Targets (…, 3) as the device's gaze estimate takes them: unchanged without a
+        nearest depth; else moved along their camera ray to the soft maximum of their depth
+        and ``near_mm`` (the direction from the camera, hence the true target, is kept)."""
+        t = np.asarray(targets_mm, dtype=np.float64)
+        if self.near_mm <= 0:
+            return t
+        z = np.maximum(t[..., 2], 1e-9)
+        k = NEAR_SHARPNESS
+        z_eff = z * (1.0 + (self.near_mm / z) ** k) ** (1.0 / k)
+        return t * (z_eff / z)[..., None]
 
     def gaze_points(self, gaze_theta: npt.ArrayLike, gaze_phi: npt.ArrayLike) -> FloatArray:
         """Point (…, 3) on the gaze ray from ``eye_mm`` with angles θ, φ at depth ``z0_mm``."""
@@ -134,7 +169,7 @@ def wearer_gaze_angles(targets_mm: npt.ArrayLike, t_s: npt.ArrayLike, device: De
     """The wearer's actual gaze direction (θ, φ, radians, N×2) when fixating each target."""
     tg = np.asarray(targets_mm, dtype=np.float64).reshape(-1, 3)
     t_s = np.broadcast_to(np.asarray(t_s, dtype=np.float64), (tg.shape[0],))
-    ideal = eye_angles(tg, device.eye_mm)
+    ideal = eye_angles(device.perceived_targets(tg), device.eye_mm)
     g = wearer.gain * ideal + wearer.bias_rad(ideal[:, 0], ideal[:, 1], t_s)
     sd = wearer.noise_deg if noise_deg is None else noise_deg
     if rng is not None and sd > 0:

@@ -1,0 +1,42 @@
+"""``gazecorr diagnose TABLE.csv``: the accuracy-table diagnosis (``table_fit``) on the CLI.
+
+``diagnose/cli.py`` dispatches here when its argument is a file rather than a dataset folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options only accuracy tables use."""
+    g = parser.add_argument_group("accuracy tables (DATASET is a .csv/.tsv file)")
+    g.add_argument("--device", help="only this device's rows; names the device of a "
+                                    "glassesValidator table (invisible|neon)")
+    g.add_argument("--wearer", help="glassesValidator table: the wearer (default: its folder)")
+    g.add_argument("--distance-mm", type=float,
+                   help="glassesValidator table without plane_distance: the viewing distance")
+    g.add_argument("--gv-type", help="glassesValidator table: the gaze data type "
+                                     "(default pose_vidpos_ray)")
+    g.add_argument("--far-mm", type=float, default=280.0,
+                   help="report held-out error separately beyond this distance (default 280)")
+
+
+def run_table(args: argparse.Namespace) -> int:
+    from ..core.atomic import atomic_write_json
+    from .table_fit import diagnose_table, to_text
+    from .tables import read_accuracy_table
+
+    table = read_accuracy_table(args.dataset, device=args.device, wearer=args.wearer,
+                                distance_mm=args.distance_mm, gv_type=args.gv_type)
+    rep = diagnose_table(table, far_mm=args.far_mm)
+    if args.json:
+        atomic_write_json(args.json, rep)
+    if args.figures:
+        from .table_figures import write_table_figure
+
+        write_table_figure(table, rep, args.figures)
+    if not args.quiet:
+        sys.stdout.write(to_text(rep))
+    return 0
