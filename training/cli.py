@@ -40,10 +40,13 @@ def source_checkout() -> Path | None:
         else None
 
 
-def bundle_out(out: Path | None) -> Path:
-    """Where ``bundle`` writes: ``--out``, else the bundled models of a source checkout."""
+def bundle_out(out: Path | None, glasses: str = "invisible") -> Path:
+    """Where ``bundle`` writes: ``--out``, else the bundled models of a source checkout
+    (Pupil Invisible's in ``models/assets``, another device's in ``models/assets/<name>``)."""
     if out is not None:
         return Path(out)
+    if glasses != "invisible":
+        return bundle_out(None) / glasses
     if source_checkout() is None:
         raise GazeCorrError("gazecorr-train bundle: --out DIR is required here (not a source "
                             f"checkout: the bundled models in {BUNDLE_DIR} belong to the "
@@ -106,15 +109,24 @@ def cmd_bundle(args) -> int:
     cfg = _config(args)
     _threads(cfg)
     seed = 0 if args.seed is None else args.seed
-    robot, _ = robot_dataset(seed)
-    test = desk_dataset(seed)
-    run = args.run or Path("runs") / f"bundle-{cfg.name}"
-    out = bundle_out(args.out)
+    glasses = args.glasses
+    robot, _ = robot_dataset(seed, glasses=glasses)
+    test = desk_dataset(seed, glasses=glasses)
+    run = args.run or Path("runs") / (f"bundle-{cfg.name}" if glasses == "invisible"
+                                      else f"bundle-{cfg.name}-{glasses}")
+    out = bundle_out(args.out, glasses)
+    from pupil_gazecorr.core.device import CITATION, device_spec
+
+    spec = device_spec(glasses)
     summary = ("Bundled default model of pupil-gazecorr. TRAINED ON SIMULATED DATA ONLY: "
                "the simulated Wearer-0 robot grid (pupil_gazecorr.sim.protocols.robot_grid, "
                f"seed {seed}, 10,405 fixations), not on a real robot or a real wearer. "
-               "Evaluated on the simulated 20-wearer desk grid. Replace it with a model "
-               "trained on your own robot data (gazecorr-train train) for real use.")
+               f"Device: {glasses}, with its measured geometry from core.device (eye "
+               f"{list(spec.eye_mm)} mm, Z0 {spec.z0_mm:g} mm, near depth {spec.near_mm:g} mm), "
+               f"fitted to the walking-task parallax aggregates of {CITATION}. "
+               "Evaluated on the simulated 20-wearer desk grid with the same geometry. Replace "
+               "it with a model trained on your own robot data (gazecorr-train train) for real "
+               "use.")
     from . import protocol
     from .physics_export import export_physics_pair
 
@@ -196,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("bundle", help="the bundled default models (simulated Wearer-0 robot grid)")
+    p.add_argument("--glasses", default="invisible", choices=("invisible", "neon"),
+                   help="whose measured geometry to simulate (core.device); --device is the "
+                        "torch device (default invisible; neon writes models/assets/neon)")
     p.add_argument("--out", type=Path, default=None,
                    help="default: the package's bundled models, in a source checkout only "
                         "(required otherwise)")

@@ -49,26 +49,28 @@ class DeviceModel:
     near_mm : float
         Nearest depth the device's gaze estimate converges to (0: none): targets nearer
         than this are seen as if at about this depth along their camera ray.
+    name : the registry's name of the kind of glasses (``core.device``).
     """
 
     camera: CameraModel = field(default_factory=CameraModel.invisible_default)
     eye_mm: tuple[float, float, float] = NOMINAL_EYE_MM
     z0_mm: float = NOMINAL_Z0_MM
     near_mm: float = NOMINAL_NEAR_MM
+    name: str = "invisible"
 
     def replace(self, **changes) -> DeviceModel:
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
         return {"camera": self.camera.to_dict(), "eye_mm": list(self.eye_mm), "z0_mm": self.z0_mm,
-                "near_mm": self.near_mm}
+                "near_mm": self.near_mm, "name": self.name}
 
     @classmethod
     def from_dict(cls, d: dict) -> DeviceModel:
         # files written before the near-depth limit existed have no "near_mm": no limit
         return cls(CameraModel.from_dict(d["camera"], source=d["camera"].get("source", "dict")),
                    tuple(float(v) for v in d["eye_mm"]), float(d["z0_mm"]),
-                   float(d.get("near_mm", 0.0)))
+                   float(d.get("near_mm", 0.0)), str(d.get("name", "invisible")))
 
     @classmethod
     def for_device(cls, name: str, camera: CameraModel | None = None) -> DeviceModel:
@@ -78,7 +80,7 @@ class DeviceModel:
         spec = device_spec(name)
         if camera is None:
             camera = spec.default_camera()
-        return cls(camera, spec.eye_mm, spec.z0_mm, spec.near_mm)
+        return cls(camera, spec.eye_mm, spec.z0_mm, spec.near_mm, spec.name)
 
     def perceived_targets(self, targets_mm: npt.ArrayLike) -> FloatArray:
         """Targets (…, 3) as the device's gaze estimate takes them: unchanged without a

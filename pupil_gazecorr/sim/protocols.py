@@ -78,10 +78,15 @@ EPOCH_NS = 1_748_246_400_000_000_000
 IMAGE_MARGIN_PX = 10.0
 
 
-def nominal_meta(protocol: str, camera: CameraModel | None = None, **extra) -> dict:
+DEVICE_LABELS = {"invisible": "Pupil Invisible", "neon": "Neon"}
+
+
+def nominal_meta(protocol: str, camera: CameraModel | None = None, device: str = "invisible",
+                 **extra) -> dict:
     """``meta.json`` of a simulated dataset: nominal intrinsics, device, protocol, provenance."""
     cam = camera or CameraModel.invisible_default()
-    meta = {"camera": cam.to_dict(), "device": "Pupil Invisible (simulated)",
+    meta = {"camera": cam.to_dict(), "device": f"{DEVICE_LABELS.get(device, device)} (simulated)",
+            "glasses": device,
             "protocol": protocol,
             "provenance": {"source": "simulated", "generator": "pupil_gazecorr.sim.protocols"}}
     meta.update(extra)
@@ -250,7 +255,7 @@ def desk_grid(cohort: Sequence[Wearer] | None = None, seed: int = 0,
                              group=w.group))
     fixations = pd.concat(tables, ignore_index=True)
     fixations.insert(len(FIXATION_COLUMNS), "fixation_id", np.arange(len(fixations)))
-    meta = nominal_meta("desk-grid", screen_mm=list(DESK_SCREEN_MM),
+    meta = nominal_meta("desk-grid", device.camera, device.name, screen_mm=list(DESK_SCREEN_MM),
                         grid={"columns": DESK_COLUMNS, "rows": DESK_ROWS,
                               "spacing_mm": list(DESK_SPACING_MM),
                               "distances_mm": list(DESK_DISTANCES_MM)})
@@ -339,7 +344,7 @@ def robot_grid(seed: int = 0, n: int = ROBOT_N_FIXATIONS, wearer: Wearer | None 
         group=w.group)
     if progress:
         tqdm.write(f"robot grid: {n} fixations, {len(np.unique(pose_id))} poses")
-    meta = nominal_meta("robot-grid", screen_mm=list(ROBOT_SCREEN_MM),
+    meta = nominal_meta("robot-grid", device.camera, device.name, screen_mm=list(ROBOT_SCREEN_MM),
                         box_mm=[list(b) for b in ROBOT_BOX_MM], max_tilt_deg=ROBOT_MAX_TILT_DEG)
     return fixations, meta, _truth({w.wearer_id: dev}, {w.wearer_id: w}, effects, seed, "robot-grid")
 

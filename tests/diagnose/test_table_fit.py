@@ -1,0 +1,172 @@
+"""The accuracy-table diagnosis: geometry recovered from synthetic tables of known geometry,
+and the measured walking table of Niehorster, Pettenella, Marano, Carminati, Merigo &
+Nyström (submitted), "Parallax Error in Commercial Wearable Eye Trackers: Effects of
+Viewing Distance on Gaze Accuracy" (materials: github.com/dcnieho/NiehorsteretalParallaxTest).
+
+Synthetic tables go through the simulator's pixel path (``simulate_gaze_pixels`` with the
+true camera, read back with ``pixels_to_rays``), not through the fit's own prediction.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.device import DEVICES
+from pupil_gazecorr.diagnose.table_fit import diagnose_table, distance_ranges, fit_device
+from pupil_gazecorr.diagnose.tables import read_accuracy_table
+from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
+
+DISTANCES = np.geomspace(120.0, 4000.0, 14)
+DIRECTIONS_DEG = [(-10.0, -6.0), (0.0, 0.0), (10.0, 6.0), (-10.0, 6.0), (10.0, -6.0)]
+
+
+def synthetic_table(path, device: DeviceModel, *, n_wearers=6, relative=False, seed=0,
+                    sd=0.6, n=9, name="invisible", directions=DIRECTIONS_DEG):
+    """A pinned-form table made by the simulator from known geometry."""
+    rng = np.random.default_rng(seed)
+    cam = device.camera
+    rows = []
+    for w in range(n_wearers):
+        wearer = Wearer(f"w{w}", (float(rng.normal(0, 1.3)), float(rng.normal(0, 1.0))),
+                        noise_deg=0.0)
+        tg = np.array([[z * np.tan(np.radians(a)), z * np.tan(np.radians(b)), z]
+                       for z in DISTANCES for a, b in directions])
+        px = simulate_gaze_pixels(tg, 0.0, device, wearer)
+        ray = cam.pixels_to_rays(px)
+        seen = np.degrees(np.stack([np.arctan2(ray[:, 0], ray[:, 2]),
+                                    np.arctan2(ray[:, 1], ray[:, 2])], 1))
+        true = np.degrees(np.stack([np.arctan2(tg[:, 0], tg[:, 2]),
+                                    np.arctan2(tg[:, 1], tg[:, 2])], 1))
+        off = seen - true + rng.normal(0, sd / np.sqrt(n), size=seen.shape)
+        if relative:   # the mean over *samples*: the walk lingers far away (weights ∝ z)
+            wts = tg[:, 2] / tg[:, 2].sum()
+            off = off - (wts[:, None] * off).sum(0)
+        for i in range(len(tg)):
+            rows.append({"device": name, "wearer": f"w{w}", "distance_mm": tg[i, 2],
+                         "target_x_deg": true[i, 0], "target_y_deg": true[i, 1],
+                         "offset_x_deg": off[i, 0], "offset_y_deg": off[i, 1], "n": n,
+                         "sd_x_deg": sd, "sd_y_deg": sd, "relative": int(relative)})
+    pd.DataFrame(rows).to_csv(path, index=False)
+    return read_accuracy_table(path)
+
+
+def test_distance_ranges_are_contiguous_and_alternate():
+    z = np.repeat(DISTANCES, 3)
+    r = distance_ranges(z)
+    assert r.min() == 0 and r.max() == 5
+    assert np.all(np.diff(r[np.argsort(z, kind="stable")]) >= 0)   # contiguous in distance
+
+
+def test_absolute_table_recovers_the_eye_and_reports_wearer_biases(tmp_path):
+    truth = DeviceModel(camera=CameraModel.invisible_default(), eye_mm=(38.0, 9.0, -25.0),
+                        near_mm=0.0)
+    t = synthetic_table(tmp_path / "t.csv", truth)
+    rep = fit_device(t, "invisible")
+    p, se = rep["params"], rep["se"]
+    for k, v in (("eye_x_mm", 38.0), ("eye_y_mm", 9.0)):
+        assert abs(p[k] - v) < 4 * se[k] + 0.3, (k, p[k], se[k])
+    assert not rep["near_depth"]["kept"]
+    assert "wearer_bias" not in rep["not_identifiable"] and len(rep["wearer_bias_deg"]) == 6
+    ho = rep["heldout_error_deg"]
+    assert ho[rep["extended"]]["all"] < 0.5 * ho["nominal"]["all"]
+
+
+def test_relative_table_recovers_a_hidden_near_depth_and_claims_no_bias(tmp_path):
+    truth = DeviceModel(camera=CameraModel.invisible_default(), eye_mm=(45.0, 5.0, -25.0),
+                        near_mm=170.0)
+    t = synthetic_table(tmp_path / "t.csv", truth, relative=True, seed=3)
+    rep = fit_device(t, "invisible")
+    assert rep["relative"] and rep["extended"] == "geometry+near_depth"
+    assert rep["near_depth"]["kept"] and rep["near_depth"]["heldout_gain_deg"] > 0
+    lo, hi = rep["intervals_95"]["near_mm"]
+    assert lo - 5 < 170.0 < hi + 5
+    assert abs(rep["params"]["eye_x_mm"] - 45.0) < 4 * rep["se"]["eye_x_mm"] + 0.3
+    # what only shifts the curve is not claimed
+    assert "wearer_bias" in rep["not_identifiable"] and "wearer_bias_deg" not in rep
+    # off-axis targets make Z0 visible (its projection differs with direction): recovered
+    assert abs(rep["params"]["z0_mm"] - 2000.0) < 4 * rep["se"]["z0_mm"]
+
+
+def test_on_axis_relative_table_cannot_tell_the_implicit_depth(tmp_path):
+    truth = DeviceModel(camera=CameraModel.invisible_default(), eye_mm=(45.0, 5.0, -25.0),
+                        near_mm=0.0)
+    t = synthetic_table(tmp_path / "t.csv", truth, relative=True, seed=4,
+                        directions=[(0.0, 0.0)])
+    rep = fit_device(t, "invisible")
+    assert "z0_mm" in rep["not_identifiable"] and "z0_mm" not in rep["free"]
+    assert rep["params"]["z0_mm"] == DEVICES["invisible"].z0_mm     # left at the registry's
+
+
+def test_neon_geometry_from_a_synthetic_neon_table(tmp_path):
+    truth = DeviceModel.for_device("neon").replace(eye_mm=(-3.0, 15.0, -25.0), near_mm=0.0)
+    t = synthetic_table(tmp_path / "t.csv", truth, name="neon", seed=5)
+    rep = diagnose_table(t)["devices"]["neon"]
+    assert abs(rep["params"]["eye_y_mm"] - 15.0) < 4 * rep["se"]["eye_y_mm"] + 0.3
+    assert abs(rep["params"]["eye_x_mm"] + 3.0) < 4 * rep["se"]["eye_x_mm"] + 0.3
+
+
+# ------------------------------------------------------------------ the measured walking table
+
+
+@pytest.fixture(scope="module")
+def walking(shared_data):
+    t = read_accuracy_table(shared_data / "parallax-walking" / "offset_vs_distance.csv")
+    return t, diagnose_table(t)
+
+
+def test_walking_table_invisible_meets_the_acceptance(walking):
+    _, rep = walking
+    d = rep["devices"]["invisible"]
+    assert 40.0 <= d["params"]["eye_x_mm"] <= 55.0
+    ho = d["heldout_error_deg"]
+    ext, nom = ho[d["extended"]], ho["nominal"]
+    assert ext["ge_280mm"] <= 0.25 and ext["all"] <= 0.9
+    assert nom["ge_280mm"] > 3 * ext["ge_280mm"] and nom["all"] > 3 * ext["all"]
+    assert ext["n_rows"] == 20
+    assert {"z0_mm", "wearer_bias"} <= set(d["not_identifiable"])
+
+
+def test_walking_table_neon_has_its_camera_above_the_eyes(walking):
+    _, rep = walking
+    d = rep["devices"]["neon"]
+    lo, _ = d["intervals_95"]["eye_y_mm"]
+    assert lo > 5.0                                   # eye below the camera (+y is down)
+    assert abs(d["params"]["eye_x_mm"]) < 5.0         # and nearly centred
+    assert d["near_depth"]["kept"]
+
+
+def test_the_registry_holds_what_the_walking_fit_gives(walking):
+    _, rep = walking
+    for name, spec in DEVICES.items():
+        d = rep["devices"][name]
+        assert spec.eye_mm[0] == pytest.approx(d["params"]["eye_x_mm"], abs=0.1)
+        assert spec.eye_mm[1] == pytest.approx(d["params"]["eye_y_mm"], abs=0.1)
+        assert spec.near_mm == pytest.approx(d["params"]["near_mm"], abs=0.1)
+        assert "Niehorster" in spec.provenance["eye_mm"]
+
+
+def test_cli_diagnoses_a_table_and_refuses_a_bad_one(walking, tmp_path):
+    t, _ = walking
+    out = tmp_path / "rep.json"
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "diagnose", t.source,
+                        "--json", str(out), "--figures", str(tmp_path / "fig")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "invisible" in r.stdout and "held-out" in r.stdout
+    rep = json.loads(out.read_text())
+    assert rep["devices"]["invisible"]["extended"] in ("geometry", "geometry+near_depth")
+    assert (tmp_path / "fig" / "table_fit.png").stat().st_size > 10_000
+    bad = tmp_path / "bad.csv"
+    bad.write_text("device,wearer,distance_mm,target_x_deg,target_y_deg,offset_x_deg,"
+                   "offset_y_deg\ninvisible,w1,500,0,0,x,1\n")
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "diagnose", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "line 2, column 'offset_x_deg'" in r.stderr and r.stderr.strip().count("\n") == 0
