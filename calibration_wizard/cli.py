@@ -259,11 +259,21 @@ def main(argv: list[str] | None = None) -> int:
         from pupil_gazecorr.models import load_model
 
         load_scene_camera(args)                        # so does a bad --scene-camera
-        args.calnn = load_model(args.calnn, "calnn")   # and missing or mismatched models
-        args.cornn = load_model(args.cornn, "cornn")
+        for kind in ("calnn", "cornn"):                # and mismatched model files
+            if getattr(args, kind) is not None:
+                setattr(args, kind, load_model(getattr(args, kind), kind))
         session_dir = pick_session_dir(args)
         screen = journal_screen(session_dir) or (headless_screen(args) if args.headless else None)
         source = open_source(args)
+        # the bundled models of the connected glasses (realtime API hardware version), or a
+        # clear error when it has none: never another device's models
+        from pupil_gazecorr.correction.resolve import device_name
+
+        glasses = device_name(hardware_version=source.device.version_glasses) \
+            if args.calnn is None or args.cornn is None else None
+        for kind in ("calnn", "cornn"):
+            if getattr(args, kind) is None:
+                setattr(args, kind, load_model(None, kind, glasses or "invisible"))
         if args.headless:
             session = prepare_session(source, make_config(args, screen, session_dir, web=False))
             report = _run_with_progress(session)

@@ -33,7 +33,7 @@ from ..correction.corrector import GazeCorrector, ModelSource
 from ..correction.intrinsics_check import warn_if_other_intrinsics
 from ..correction.profiles import Profile
 from ..correction.records import CORRECTED_STATUSES
-from ..correction.resolve import resolve_layout, resolve_profile
+from ..correction.resolve import device_name, resolve_cornn, resolve_layout, resolve_profile
 from ..models.loading import OnnxModel
 from ..screen.layout import MarkerLayout
 from ..screen.pose import KnownPose
@@ -121,7 +121,9 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
     ----------
     export_dir : folder of the export.
     out_dir : where to write (default: the export folder).
-    cornn, profile, layout : as for the drop-in ``Device`` (bundled model; profile and layout
+    cornn, profile, layout : as for the drop-in ``Device`` (the bundled model of the glasses
+        ``info.json`` names — ``glasses_serial_number``: Pupil Invisible,
+        ``module_serial_number``: Neon —, a ``ModelError`` when there is none; profile and layout
         from the argument, else the environment, else none / the default:
         :mod:`pupil_gazecorr.correction.resolve`).
     video : the scene video if not the folder's one ``*.mp4``.
@@ -149,6 +151,10 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
                           f"video (Cloud's 'Timeseries Data + Scene Video' download) or give "
                           f"--fallback-distance-mm")
     lay = resolve_layout(layout)
+    cornn, glasses = resolve_cornn(cornn), None
+    if cornn is None:   # the bundled model of the glasses info.json names, never another's
+        glasses = device_name(info=export.info)
+        cornn = resolve_cornn(None, glasses)
     corrector = GazeCorrector(export.camera, cornn=cornn, profile=prof, layout=lay,
                               fallback=fallback, fresh_s=fresh_s, max_age_s=max_age_s)
     poses = None
@@ -180,6 +186,7 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
         "intrinsics": export.camera.source,
         "intrinsics_check": None if icheck is None else icheck._asdict(),
         "model": model.identity() if isinstance(model, OnnxModel) else repr(model),
+        "device": glasses,
         "profile": None if prof is None else {"name": prof.name, "rho_deg": list(prof.rho_deg)},
         "fallback_distance_mm": fallback_distance_mm, "max_age_s": max_age_s, "fresh_s": fresh_s,
         "notes": notes,

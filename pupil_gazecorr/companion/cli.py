@@ -20,6 +20,9 @@ def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
                         help="about how long the evaluation runs (default: %(default)s)")
     parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", choices=("invisible", "neon"), default="invisible",
+                        help="which glasses to simulate, with their measured geometry "
+                             "(core.device); the drop-in then uses that device's models")
     parser.set_defaults(func=run_demo)
 
 
@@ -35,7 +38,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=0, help="HTTP port (default: OS-chosen)")
     parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt",
                         help="RTP over the RTSP TCP connection (rtspt) or over UDP (rtsp)")
-    parser.add_argument("--neon", action="store_true", help="announce Neon hardware")
+    parser.add_argument("--device", choices=("invisible", "neon"), default="invisible",
+                        help="which glasses: hardware announced, scene camera and the measured "
+                             "eye geometry of core.device (default invisible)")
+    parser.add_argument("--neon", action="store_true", help="the same as --device neon")
     parser.add_argument("--gaze-hz", type=float, default=200.0)
     parser.add_argument("--world-fps", type=float, default=30.0)
     parser.add_argument("--seed", type=int, default=0, help="seeds gaze noise and blinks")
@@ -52,15 +58,17 @@ def run(args: argparse.Namespace) -> int:
     from .neon import neon_camera
     from .world import SimWorld
 
-    world = SimWorld(DeviceModel(camera=neon_camera()) if args.neon else None, seed=args.seed,
-                     blink_rate_hz=args.blink_rate)
+    neon = args.neon or args.device == "neon"
+    world = SimWorld(DeviceModel.for_device("neon" if neon else "invisible",
+                                            camera=neon_camera() if neon else None),
+                     seed=args.seed, blink_rate_hz=args.blink_rate)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with SimulatedDevice(transport=args.transport, neon=args.neon, world=world,
+    with SimulatedDevice(transport=args.transport, neon=neon, world=world,
                          gaze_hz=args.gaze_hz,
                          world_fps=args.world_fps, port=args.port,
                          discovery=args.discovery).start() as sim:
-        print(f"simulated Companion ({'Neon' if args.neon else 'Pupil Invisible'}, "
+        print(f"simulated Companion ({'Neon' if neon else 'Pupil Invisible'}, "
               f"{args.transport}) at {sim.address} {sim.port}", flush=True)
         print(f"  from pupil_labs.realtime_api.simple import Device; "
               f"device = Device({sim.address!r}, {sim.port})", flush=True)

@@ -104,7 +104,8 @@ class _Session:
 
 
 def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: float,
-              calnn_path: Path | None = None) -> tuple[tuple[float, float], str, int]:
+              calnn_path: Path | None = None, glasses: str = "invisible"
+              ) -> tuple[tuple[float, float], str, int]:
     """ρ (radians) from CalNN (paper Eq. 6) over a few fixations at three distances.
 
     Without a CalNN the stated fallback fits ρ through CorNN directly: with ρ = 0 the
@@ -115,7 +116,7 @@ def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: fl
     already removes.)
     """
     try:
-        calnn = load_model(calnn_path, "calnn")
+        calnn = load_model(calnn_path, "calnn", glasses)   # that device's bundled CalNN
         missing = ""
     except Exception as exc:  # a missing model is reported, never hidden
         calnn, missing = None, str(exc).split(":")[0]
@@ -223,7 +224,9 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from ..sim.model import DeviceModel
     from .device import SimulatedDevice
+    from .neon import neon_camera
     from .world import SimWorld
 
     # aiortsp logs each stream's end at ERROR; the demo reports what matters itself.
@@ -232,16 +235,20 @@ def run(args: argparse.Namespace) -> int:
     targets = len(target_grid(12 if args.seconds >= 15 else 6, 530.0, 300.0))
     per_fix = max(0.15, float(args.seconds) / (len(DISTANCES_CM) * targets))
     settle_s, dwell_s = 0.4 * per_fix, 0.6 * per_fix
-    world = SimWorld(seed=args.seed)
+    glasses = getattr(args, "device", "invisible")
+    world = SimWorld(DeviceModel.for_device(glasses, camera=neon_camera() if glasses == "neon"
+                                            else None), seed=args.seed)
     t0 = time.monotonic()
-    with SimulatedDevice(transport=args.transport, world=world) as sim:
+    with SimulatedDevice(transport=args.transport, world=world,
+                         neon=glasses == "neon") as sim:
         print(f"simulated Companion at {sim.address}:{sim.port} ({args.transport}); "
               f"wearer bias {world.wearer.bias_deg} deg, noise {world.wearer.noise_deg} deg RMS")
         client, corrected, reason = _connect(sim, args.cornn)
         try:
             session = _Session(sim, client, corrected)
             if corrected:
-                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn)
+                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn,
+                                            getattr(client, "glasses", None) or glasses)
                 client.set_profile(Profile("demo-wearer", rho_rad=rho, method="calnn",
                                            n_calibration_fixations=n_cal, notes=how))
                 print(f"calibration: {how}, {n_cal} fixations at {list(CALIBRATION_CM)} cm, "
@@ -274,6 +281,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_json(args.json, {
             "data": "simulated", "protocol": "desk grid (demo)", "corrected": corrected,
+            "device": glasses,
             "split": ("calibration and evaluation are separate fixations of the same simulated "
                       "wearer; calibration targets are at other screen positions"),
             "correction_unavailable_reason": None if corrected else reason,

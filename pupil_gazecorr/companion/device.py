@@ -58,7 +58,7 @@ class SimulatedDevice:
         if transport not in ("rtspt", "rtsp"):
             raise ValueError(f"transport must be 'rtspt' or 'rtsp', got {transport!r}")
         if world is None:
-            world = SimWorld(DeviceModel(camera=neon_camera()) if neon else None)
+            world = SimWorld(DeviceModel.for_device("neon", camera=neon_camera()) if neon else None)
         faults = Faults(on_sensor_change=self._sensor_changed, on_vanish=self._vanish)
         #: What the phone is and holds: every server reads and changes this one object.
         self.phone = CompanionState(

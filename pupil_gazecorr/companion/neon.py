@@ -7,9 +7,9 @@ import zlib
 import numpy as np
 
 from ..core.camera import CameraModel
+from ..core.device import NEON_CAMERA_MATRIX, NEON_DIST_COEFS
 
-NEON_CAMERA_MATRIX = ((888.41, 0.0, 805.10), (0.0, 888.36, 618.64), (0.0, 0.0, 1.0))
-NEON_DIST_COEFS = (-0.13019, 0.10850, 7.66e-05, -1.986e-04, 3.54e-05, 0.16973, 0.05219, 0.02493)
+__all__ = ["NEON_CAMERA_MATRIX", "NEON_DIST_COEFS", "neon_calibration_bytes", "neon_camera"]
 
 
 def neon_camera() -> CameraModel:

@@ -25,7 +25,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="DATASET is a Pupil Cloud export: compare the simulator's "
                              "sample-level noise model with its gaze during fixations")
     parser.add_argument("--quiet", action="store_true", help="no text report on stdout")
-    from .table_cli import add_arguments   # DATASET may be an accuracy table (a file)
+    from .table_cli import add_arguments  # DATASET may be an accuracy table (a file)
 
     add_arguments(parser)
     parser.set_defaults(func=run)

@@ -30,7 +30,7 @@ def write_table_figure(table: AccuracyTable, rep: dict, out_dir: str | Path,
         z = np.asarray(d["distances_mm"])
         u, inv = np.unique(z, return_inverse=True)
 
-        def per_distance(a):
+        def per_distance(a, u=u, inv=inv):
             a = np.asarray(a, dtype=np.float64)
             s = np.zeros((len(u), 2))
             np.add.at(s, inv, a)

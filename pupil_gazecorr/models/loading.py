@@ -248,37 +248,50 @@ class OnnxModel:
                 f"trained_on={self.trained_on.get('source')!r})")
 
 
-def bundled_path(kind: str) -> Path:
-    """Path of the bundled model of ``kind`` (``<kind>.onnx`` in ``models/assets``)."""
+def bundled_path(kind: str, device: str = "invisible") -> Path:
+    """Path of the bundled model of ``kind`` for a kind of glasses (``core.device``):
+    Pupil Invisible's is ``models/assets/<kind>.onnx``, another device's
+    ``models/assets/<device>/<kind>.onnx``."""
+    from ..core.device import device_spec
+
     if kind not in mc.KINDS:
         raise ModelError(f"unknown model kind {kind!r}; expected one of {mc.KINDS}")
-    return BUNDLED_DIR / f"{kind}.onnx"
+    try:
+        name = device_spec(device).name
+    except ValueError as exc:
+        raise ModelError(str(exc)) from None
+    folder = BUNDLED_DIR if name == "invisible" else BUNDLED_DIR / name
+    return folder / f"{kind}.onnx"
 
 
-def bundled_available(kind: str) -> bool:
-    """Whether a bundled model of ``kind`` is installed (the file exists)."""
-    return bundled_path(kind).is_file()
+def bundled_available(kind: str, device: str = "invisible") -> bool:
+    """Whether a bundled model of ``kind`` for ``device`` is installed (the file exists)."""
+    return bundled_path(kind, device).is_file()
 
 
-def load_bundled(kind: str) -> OnnxModel:
-    """The bundled default CorNN or CalNN.
+def load_bundled(kind: str, device: str = "invisible") -> OnnxModel:
+    """The bundled default CorNN or CalNN of a kind of glasses (default Pupil Invisible).
 
     Raises
     ------
     ModelError
-        When it is not installed (:data:`BUNDLE_COMMAND` writes it) or violates the contract.
+        When there is none for that device (never another device's instead) or it violates
+        the contract.
     """
-    path = bundled_path(kind)
+    path = bundled_path(kind, device)
     if not path.is_file():
-        raise ModelError(f"no bundled {kind} model at {path}: `{BUNDLE_COMMAND}` writes it, "
+        cmd = BUNDLE_COMMAND if device == "invisible" else f"{BUNDLE_COMMAND} --glasses {device}"
+        raise ModelError(f"no bundled {kind} model for {device} at {path}: `{cmd}` writes it, "
                          f"or pass a model path")
     return OnnxModel(path, kind=kind)
 
 
-def load_model(model: str | os.PathLike[str] | OnnxModel | None, kind: str) -> OnnxModel:
-    """A model from a path, an already loaded model, or the bundled default (``None``)."""
+def load_model(model: str | os.PathLike[str] | OnnxModel | None, kind: str,
+               device: str = "invisible") -> OnnxModel:
+    """A model from a path, an already loaded model, or the bundled default of ``device``
+    (``None``)."""
     if model is None:
-        return load_bundled(kind)
+        return load_bundled(kind, device)
     if isinstance(model, OnnxModel):
         if model.kind != kind:
             raise ModelError(f"{model.path}: is a {model.kind!r} model, a {kind!r} model is needed")

@@ -1,7 +1,7 @@
 """``gazecorr simulate``: write simulated datasets of the paper's protocols.
 
 ``gazecorr simulate --protocol paper --out DIR [--seed N] [--effect NAME=V1,V2 …]
-[--model EXTENDED_MODEL_JSON]`` writes ``DIR/robot`` and ``DIR/desk`` (``--protocol robot``
+[--model EXTENDED_MODEL_JSON] [--device invisible|neon]`` writes ``DIR/robot`` and ``DIR/desk`` (``--protocol robot``
 or ``desk`` writes one, straight into DIR). ``--model`` takes a saved extended model —
 a JSON object ``{"effects": {name: [values]}}`` (what ``gazecorr diagnose`` saves; other
 keys are ignored) — whose effects are applied, then any ``--effect`` on top (same name:
@@ -17,6 +17,7 @@ from ..core.atomic import read_json
 from ..core.dataset import write_dataset
 from ..core.errors import FormatError
 from .effects import EFFECTS, effects_from_json, parse_effect
+from .model import DeviceModel
 from .protocols import desk_grid, robot_grid, simulate_paper
 
 
@@ -34,6 +35,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--effect", action="append", default=[], metavar="NAME=V1[,V2…]",
                         help=f"switch an effect on (repeatable); known: {', '.join(EFFECTS)}")
     parser.add_argument("--model", help="a saved extended model JSON ({'effects': {...}})")
+    parser.add_argument("--device", choices=("invisible", "neon"), default="invisible",
+                        help="which glasses: their measured geometry and default intrinsics "
+                             "from core.device (default invisible)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -48,13 +52,16 @@ def run(args: argparse.Namespace) -> int:
         effects[name] = vals.tolist()
     progress = not args.no_progress
     out = Path(args.out)
+    device = DeviceModel.for_device(args.device)
     if args.protocol == "paper":
-        paths = simulate_paper(out, args.seed, effects or None, progress=progress)
+        paths = simulate_paper(out, args.seed, effects or None, progress=progress, device=device)
     elif args.protocol == "robot":
-        fx, meta, truth = robot_grid(args.seed, effects=effects or None, progress=progress)
+        fx, meta, truth = robot_grid(args.seed, effects=effects or None, progress=progress,
+                                     device=device)
         paths = {"robot": write_dataset(out, fx, meta, truth)}
     else:
-        fx, meta, truth = desk_grid(None, args.seed, effects=effects or None, progress=progress)
+        fx, meta, truth = desk_grid(None, args.seed, effects=effects or None, progress=progress,
+                                    device=device)
         paths = {"desk": write_dataset(out, fx, meta, truth)}
     for name, p in paths.items():
         print(f"{name}: {p}")

@@ -25,7 +25,11 @@ Choices, in order of preference (:mod:`pupil_gazecorr.correction.resolve`)
   profile calibrated through other intrinsics (its ``intrinsics_source``) gets a
   ``RuntimeWarning`` (:attr:`Device.intrinsics_check`);
 - marker layout: the ``layout`` argument (a MarkerLayout or a layout JSON path), else
-  ``$GAZECORR_LAYOUT``, else ``MarkerLayout.default()``.
+  ``$GAZECORR_LAYOUT``, else ``MarkerLayout.default()``;
+- CorNN: the ``cornn`` argument, else ``$GAZECORR_CORNN``, else the bundled model of the
+  connected glasses (the status's hardware version: "1" Pupil Invisible, "2" Neon;
+  :attr:`Device.glasses`); glasses without bundled models get correction disabled with a
+  reason that says so, never another device's models.
 
 The Companion app's own gaze offset
 -----------------------------------
@@ -52,12 +56,13 @@ from pupil_labs.realtime_api.simple.models import MatchedSceneAudioItem
 from pupil_labs.realtime_api.streaming.gaze import GazeDataType
 
 from ..core.camera import CameraModel
+from ..core.errors import ModelError
 from ..core.geometry import Plane
 from ..correction.corrector import GazeCorrector, ModelSource
 from ..correction.intrinsics_check import IntrinsicsCheck, warn_if_other_intrinsics
 from ..correction.profiles import Profile
 from ..correction.records import CorrectionRecord, CorrectionStatus, raw_record
-from ..correction.resolve import resolve_camera, resolve_cornn, resolve_layout, resolve_profile
+from ..correction.resolve import device_name, resolve_camera, resolve_cornn, resolve_layout, resolve_profile
 from ..screen.layout import MarkerLayout
 from ..screen.pose import PoseLike
 from ..screen.tracker import Estimator, ScreenTracker
@@ -110,6 +115,9 @@ class Device(_orig.Device):
         self._recent = RecentCorrections()
         self._corrector: GazeCorrector | None = None
         self.correction_disabled_reason: str | None = None
+        #: the connected glasses by the realtime API's hardware version ("invisible",
+        #: "neon"; None when it names none): whose bundled models are used
+        self.glasses: str | None = None
         self.intrinsics_check: IntrinsicsCheck | None = None   # profile vs scene camera
         self._offset = (float(companion_offset_px[0]), float(companion_offset_px[1]))
         super().__init__(address, port, full_name=full_name, dns_name=dns_name,
@@ -133,10 +141,17 @@ class Device(_orig.Device):
                           pose_estimator: Estimator | None, fresh_s: float, max_age_s: float
                           ) -> None:
         camera = resolve_camera(scene_camera, self._device_camera)
+        try:
+            self.glasses = device_name(hardware_version=self.version_glasses)
+        except ModelError:
+            self.glasses = None
+        model = resolve_cornn(cornn)
+        if model is None:   # the bundled model of *this* device, or an error (a status)
+            model = resolve_cornn(None, device_name(hardware_version=self.version_glasses))
         prof = resolve_profile(profile)
         lay = resolve_layout(layout) if (track_screen or layout is not None) else None
         tracker = ScreenTracker(camera, lay, max_age_s=max_age_s, estimator=pose_estimator)
-        self._corrector = GazeCorrector(camera, cornn=resolve_cornn(cornn), profile=prof,
+        self._corrector = GazeCorrector(camera, cornn=model, profile=prof,
                                         layout=lay, fallback=fallback, fresh_s=fresh_s,
                                         max_age_s=max_age_s, tracker=tracker)
         self._warn_about_profile(prof)

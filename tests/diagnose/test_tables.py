@@ -16,7 +16,6 @@ import pytest
 from pupil_gazecorr.core.errors import FormatError
 from pupil_gazecorr.diagnose.tables import read_accuracy_table
 
-
 HEADER = "device,wearer,distance_mm,target_x_deg,target_y_deg,offset_x_deg,offset_y_deg"
 
 

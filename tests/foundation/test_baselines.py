@@ -33,7 +33,8 @@ def measured(targets, device):
 
 def test_corpara_translation_by_hand():
     # E = (65, 5, −25), z = 500, z_c = 2000: Δ = (65, 5, 0) · (1 − 525/2025)
-    d = corpara_translation(np.array([[0.0, 0.0, 500.0], [10.0, 0.0, 2000.0]]))
+    d = corpara_translation(np.array([[0.0, 0.0, 500.0], [10.0, 0.0, 2000.0]]),
+                            eye_mm=(65.0, 5.0, -25.0))
     k = 1 - 525 / 2025
     assert d[0] == pytest.approx([65 * k, 5 * k, 0.0])
     assert d[1] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)       # nothing at the calibration plane

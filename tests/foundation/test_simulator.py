@@ -20,12 +20,16 @@ from pupil_gazecorr.sim.protocols import (
 
 NOMINAL = CameraModel.invisible_default()
 IDEAL = Wearer("ideal", noise_deg=0.0)
+#: The physics is checked by hand at a stated geometry: DESIGN's first estimate (eye at
+#: (65, 5, −25) mm, Z0 = 2 m, no near-depth limit), not the registry's measured default,
+#: whose numbers the table-fit tests check against the measured data.
+DEV65 = DeviceModel(eye_mm=(65.0, 5.0, -25.0), z0_mm=2000.0, near_mm=0.0)
 
 
 def measured_angles(targets, device=None, wearer=IDEAL, t_s=0.0):
     """What the pipeline measures (nominal camera ray ∩ plane z = target z), θ and φ (deg)."""
     targets = np.asarray(targets, dtype=float).reshape(-1, 3)
-    px = simulate_gaze_pixels(targets, t_s, device or DeviceModel(), wearer)
+    px = simulate_gaze_pixels(targets, t_s, device or DEV65, wearer)
     rays = NOMINAL.pixels_to_rays(px)
     on_plane = rays * (targets[:, 2:3] / rays[:, 2:3])
     return np.degrees(to_angular(on_plane)[:, :2])
@@ -40,7 +44,7 @@ def test_parallax_puts_gaze_on_the_side_opposite_the_eyes_lateral_offset():
     t = [[0.0, 0.0, 500.0]]
     err = measured_angles(t) - target_angles(t)
     assert err[0, 0] < -5.0
-    dev = DeviceModel(eye_mm=(-65.0, 5.0, -25.0))   # eye on the other side: the other sign
+    dev = DEV65.replace(eye_mm=(-65.0, 5.0, -25.0))   # eye on the other side: the other sign
     assert (measured_angles(t, dev) - target_angles(t))[0, 0] > 5.0
 
 
@@ -56,12 +60,30 @@ def test_parallax_is_5_3_degrees_at_50_cm_and_vanishes_at_the_implicit_depth():
     assert err[0] / err[4] > 4.0
 
 
+def test_near_depth_effect_is_a_plateau_below_the_near_depth_and_nothing_beyond():
+    ds = np.array([80.0, 100.0, 120.0, 150.0, 300.0, 500.0, 1000.0])
+    t = np.stack([np.zeros_like(ds), np.zeros_like(ds), ds], -1)
+    dev, _ = apply_effects(DEV65, IDEAL, {"near_depth": [150.0]})
+    base = measured_angles(t)[:, 0] - target_angles(t)[:, 0]
+    near = measured_angles(t, dev)[:, 0] - target_angles(t)[:, 0]
+    # beyond 2 × near the device sees the target where it is
+    assert np.allclose(near[ds >= 300], base[ds >= 300], atol=0.01)
+    # below the near depth the parallax stops growing (the base keeps growing as 1/z)
+    assert np.ptp(near[ds <= 120]) < 1.5 < np.ptp(base[ds <= 120])
+    assert abs(near[0]) < abs(base[0]) and near[0] < 0
+    # at the soft maximum's knee it equals the parallax at depth (z⁸ + near⁸)^(1/8)
+    z_eff = (150.0 ** 8 * 2) ** (1 / 8)
+    t_eff = [[0.0, 0.0, z_eff]]
+    want = measured_angles(t_eff)[0, 0] - target_angles(t_eff)[0, 0]
+    assert near[3] == pytest.approx(want, abs=1e-6)
+
+
 def desk_residuals(effect=None, t_s=0.0):
     """Per desk target (5 distances × 80): measured-angle change an effect causes (deg)."""
     fx, _, _ = desk_grid([IDEAL], seed=0)
     targets = fx[["target_x_mm", "target_y_mm", "target_z_mm"]].to_numpy()
     base = measured_angles(targets, t_s=t_s)
-    dev, w = apply_effects(DeviceModel(), IDEAL, effect or {})
+    dev, w = apply_effects(DEV65, IDEAL, effect or {})
     return fx, measured_angles(targets, dev, w, t_s=t_s) - base, targets
 
 
@@ -106,7 +128,7 @@ def test_drift_effect_grows_linearly_with_time_in_a_fixed_direction():
     effect = {"drift": [0.1, -0.05]}
     t = np.array([0.0, 300.0, 600.0])
     target = np.array([[65.0, 5.0, 800.0]] * 3)
-    dev, w = apply_effects(DeviceModel(), IDEAL, effect)
+    dev, w = apply_effects(DEV65, IDEAL, effect)
     res = measured_angles(target, dev, w, t_s=t) - measured_angles(target, t_s=t)
     assert np.allclose(res[0], 0.0, atol=1e-9)
     assert np.allclose(res[2], 2 * res[1], rtol=0.02)
@@ -115,7 +137,7 @@ def test_drift_effect_grows_linearly_with_time_in_a_fixed_direction():
 
 def test_every_registered_effect_is_neutral_at_its_neutral_values():
     for name, eff in EFFECTS.items():
-        dev, w = apply_effects(DeviceModel(), IDEAL, {name: eff.neutral})
+        dev, w = apply_effects(DEV65, IDEAL, {name: eff.neutral})
         t = np.array([[100.0, -50.0, 700.0]])
         assert np.allclose(measured_angles(t, dev, w), measured_angles(t), atol=1e-9), name
 

@@ -1,0 +1,105 @@
+"""Per-device bundled models: the lookup, the drop-in's choice by the realtime API's hardware
+version, a Cloud export's info.json, and a clear status for glasses without models."""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import warnings
+
+import pytest
+
+from pupil_gazecorr.core.errors import ModelError
+from pupil_gazecorr.correction.resolve import device_name, resolve_cornn
+from pupil_gazecorr.models import loading
+
+
+def test_each_device_has_its_own_bundled_pair():
+    assert loading.bundled_path("cornn") == loading.BUNDLED_DIR / "cornn.onnx"
+    assert loading.bundled_path("calnn", "neon") == loading.BUNDLED_DIR / "neon" / "calnn.onnx"
+    for dev in ("invisible", "neon"):
+        for kind in ("cornn", "calnn"):
+            m = loading.load_bundled(kind, dev)
+            assert m.kind == kind
+            card = m.card
+            assert dev in card["summary"].lower() and "Niehorster" in card["summary"]
+    with pytest.raises(ModelError, match="unknown device 'core'"):
+        loading.bundled_path("cornn", "core")
+
+
+def test_no_models_for_a_device_is_an_error_never_another_devices(tmp_path, monkeypatch):
+    monkeypatch.setattr(loading, "BUNDLED_DIR", tmp_path)
+    (tmp_path / "cornn.onnx").write_bytes(b"not used")
+    with pytest.raises(ModelError, match="no bundled cornn model for neon.*--glasses neon"):
+        resolve_cornn(None, "neon")
+
+
+def test_device_name_from_hardware_version_and_info_json(shared_data):
+    assert device_name(hardware_version="1") == "invisible"
+    assert device_name(hardware_version="2") == "neon"
+    with pytest.raises(ModelError, match="hardware version '7'"):
+        device_name(hardware_version="7")
+    from pupil_gazecorr.core.atomic import read_json
+
+    assert device_name(info=read_json(shared_data / "neon-calibration" / "info.json")) == "neon"
+    assert device_name(info=read_json(shared_data / "pupil-invisible-export" / "info.json")) \
+        == "invisible"
+    with pytest.raises(ModelError, match="info.json names no glasses"):
+        device_name(info={"recording_id": "x"})
+
+
+@pytest.fixture
+def sim_device_cli(request):
+    """``gazecorr sim-device`` with the given arguments; yields (address, port)."""
+    args = request.param
+    proc = subprocess.Popen([sys.executable, "-m", "pupil_gazecorr.cli", "sim-device", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"at (\S+) (\d+)", line)
+        assert m, (line, proc.stderr.read() if proc.poll() is not None else "")
+        yield m.group(1), int(m.group(2)), line
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sim_device_cli", [["--neon"]], indirect=True)
+def test_the_drop_in_against_sim_device_neon_uses_the_neon_pair(sim_device_cli, config_dir):
+    from pupil_gazecorr.simple import Device
+
+    address, port, line = sim_device_cli
+    assert "Neon" in line
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        dev = Device(address, port, track_screen=False)
+    try:
+        assert dev.correction_disabled_reason is None
+        assert dev.glasses == "neon"
+        assert dev.corrector.cornn.path == loading.bundled_path("cornn", "neon")
+        assert "neon" in dev.corrector.cornn.card["summary"].lower()
+        assert dev.corrector.camera.width == 1600
+    finally:
+        dev.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sim_device_cli", [["--device", "neon"]], indirect=True)
+def test_neon_without_bundled_models_reports_a_status(sim_device_cli, config_dir, tmp_path,
+                                                     monkeypatch):
+    from pupil_gazecorr.simple import Device
+
+    monkeypatch.setattr(loading, "BUNDLED_DIR", tmp_path)   # no models at all here
+    address, port, _ = sim_device_cli
+    with pytest.warns(RuntimeWarning, match="no bundled cornn model for neon"):
+        dev = Device(address, port, track_screen=False)
+    try:
+        assert dev.corrector is None and dev.glasses == "neon"
+        assert "neon" in dev.correction_disabled_reason
+        dev.receive_gaze_datum(timeout_seconds=5.0)
+        assert dev.last_correction.status == "disabled"
+    finally:
+        dev.close()
