@@ -75,10 +75,13 @@ class DeviceSpec:
 
     def default_camera(self) -> CameraModel:
         """The default scene camera of this kind (a unit's own file is better)."""
+        import numpy as np
+
         from .camera import CameraModel
 
         if self.name == "neon":
-            return CameraModel(NEON_CAMERA_MATRIX, NEON_DIST_COEFS, 1600, 1200,
+            return CameraModel(np.array(NEON_CAMERA_MATRIX, dtype=np.float64),
+                               np.array(NEON_DIST_COEFS, dtype=np.float64), 1600, 1200,
                                source="neon:typical")
         return CameraModel.invisible_default()
 

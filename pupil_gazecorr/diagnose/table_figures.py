@@ -56,10 +56,10 @@ def write_table_figure(table: AccuracyTable, rep: dict, out_dir: str | Path,
             ax.set_xlabel("distance, scene camera to target plane (mm)")
             ax.set_ylabel("offset, gaze − target (deg)")
             ax.set_title(f"{dev}: {comp}")
-            if i == 0 and j == 0:
+            if j == 0:
                 ax.legend(fontsize=8)
-    fig.suptitle("Measured parallax vs the forward model (offsets relative where the table is)",
-                 fontsize=10)
+    fig.suptitle(f"{Path(table.source).name}: measured offsets vs the forward model "
+                 "(relative tables: each curve with its fitted constant)", fontsize=10)
     fig.tight_layout()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -59,8 +59,13 @@ def test_single_distance_data_says_what_it_cannot_tell_apart(sim):
     assert rep["effects"]["implicit_depth"]["collinearity"]["eye_position"] > 0.98
 
 
+# near_depth acts only nearer than ≈ 1.5 × its 100–250 mm: nothing on a desk grid at
+# 50–130 cm by construction; its recovery is tested on near tables (test_table_fit.py).
+DESK_VISIBLE_EFFECTS = [n for n in EFFECTS if n != "near_depth"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(EFFECTS))
+@pytest.mark.parametrize("name", DESK_VISIBLE_EFFECTS)
 def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
     inside = []
     for seed in range(3):
