@@ -103,3 +103,31 @@ def test_neon_without_bundled_models_reports_a_status(sim_device_cli, config_dir
         assert dev.last_correction.status == "disabled"
     finally:
         dev.close()
+
+
+def test_correct_recording_uses_the_pair_of_the_glasses_info_json_names(invisible_export,
+                                                                       tmp_path, monkeypatch):
+    import json
+    import shutil
+
+    from pupil_gazecorr.cloud.correct import correct_recording
+
+    src = tmp_path / "export"
+    src.mkdir()
+    for name in ("gaze.csv", "world_timestamps.csv", "scene_camera.json", "info.json"):
+        shutil.copy(invisible_export / name, src / name)
+    s = correct_recording(src, tmp_path / "a", fallback_distance_mm=600.0, progress=False)
+    assert s["device"] == "invisible"
+    assert s["model"]["sha256"] == loading.load_bundled("cornn", "invisible").sha256
+    info = json.loads((src / "info.json").read_text())
+    for k in ("glasses_serial_number", "scene_camera_serial_number"):
+        info.pop(k)
+    info["module_serial_number"] = "578846"        # what a Neon export's info.json has
+    (src / "info.json").write_text(json.dumps(info))
+    s = correct_recording(src, tmp_path / "b", fallback_distance_mm=600.0, progress=False)
+    assert s["device"] == "neon"
+    assert s["model"]["sha256"] == loading.load_bundled("cornn", "neon").sha256
+    monkeypatch.setattr(loading, "BUNDLED_DIR", tmp_path / "none")
+    with pytest.raises(ModelError, match="no bundled cornn model for neon"):
+        correct_recording(src, tmp_path / "c", fallback_distance_mm=600.0, progress=False)
+    assert not (tmp_path / "c" / "gaze_corrected.csv").exists()

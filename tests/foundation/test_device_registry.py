@@ -1,0 +1,72 @@
+"""The device registry (core.device): measured geometry per kind of glasses, with provenance.
+
+The numbers are fits to the walking-task aggregates of Niehorster, Pettenella, Marano,
+Carminati, Merigo & Nyström (submitted), "Parallax Error in Commercial Wearable Eye
+Trackers: Effects of Viewing Distance on Gaze Accuracy" (github.com/dcnieho/
+NiehorsteretalParallaxTest); tests/diagnose/test_table_fit.py re-fits them.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pupil_gazecorr.core import device as core_device
+from pupil_gazecorr.core.device import DEVICES, device_from_hardware_version, device_spec
+from pupil_gazecorr.sim.model import DeviceModel
+
+
+def test_device_spec_by_name_and_the_module_constants_are_invisibles_entry():
+    inv = device_spec("Invisible")
+    assert inv is DEVICES["invisible"] and device_spec(" neon ").name == "neon"
+    assert core_device.NOMINAL_EYE_MM == inv.eye_mm
+    assert core_device.NOMINAL_Z0_MM == inv.z0_mm
+    assert core_device.PARALLAX_BASELINE_MM == inv.eye_mm[0]
+    with pytest.raises(ValueError, match="unknown device 'core'; known: invisible, neon"):
+        device_spec("core")
+
+
+def test_every_number_has_a_provenance():
+    for spec in DEVICES.values():
+        assert set(spec.provenance) == {"eye_mm", "z0_mm", "near_mm"}
+        assert "Niehorster" in spec.provenance["eye_mm"] and spec.intrinsics
+    # Neon: camera above the eyes (eye at +y, y down), nearly centred; Invisible: beside
+    neon, inv = DEVICES["neon"].eye_mm, DEVICES["invisible"].eye_mm
+    assert neon[1] > 10 and abs(neon[0]) < 5 and 40 < inv[0] < 55
+
+
+def test_hardware_versions_name_the_devices():
+    assert device_from_hardware_version("1") == "invisible"
+    assert device_from_hardware_version("2") == "neon"
+    assert device_from_hardware_version("unknown") is None
+
+
+def test_device_model_for_device_uses_the_registry_and_round_trips():
+    d = DeviceModel.for_device("neon")
+    assert d.eye_mm == DEVICES["neon"].eye_mm and d.near_mm == DEVICES["neon"].near_mm
+    assert (d.camera.width, d.camera.height) == (1600, 1200) and d.name == "neon"
+    back = DeviceModel.from_dict(d.to_dict())
+    assert (back.eye_mm, back.z0_mm, back.near_mm, back.name) == (d.eye_mm, d.z0_mm,
+                                                                   d.near_mm, d.name)
+    old = d.to_dict()
+    del old["near_mm"], old["name"]         # a file from before the near-depth limit
+    assert DeviceModel.from_dict(old).near_mm == 0.0
+
+
+def test_simulate_takes_the_device(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "simulate", "--protocol",
+                        "desk", "--out", str(tmp_path / "d"), "--device", "neon",
+                        "--no-progress"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((tmp_path / "d" / "meta.json").read_text())
+    truth = json.loads((tmp_path / "d" / "truth.json").read_text())
+    assert meta["glasses"] == "neon" and meta["device"] == "Neon (simulated)"
+    assert meta["camera"]["width"] == 1600
+    w = next(iter(truth["wearers"].values()))
+    assert w["device"]["eye_mm"] == list(DEVICES["neon"].eye_mm)
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "simulate", "--out",
+                        str(tmp_path / "e"), "--device", "pupil"], capture_output=True, text=True)
+    assert r.returncode == 2 and "invalid choice: 'pupil'" in r.stderr
