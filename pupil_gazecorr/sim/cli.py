@@ -1,8 +1,9 @@
 """``gazecorr simulate``: write simulated datasets of the paper's protocols.
 
 ``gazecorr simulate --protocol paper --out DIR [--seed N] [--effect NAME=V1,V2 …]
-[--model EXTENDED_MODEL_JSON] [--device invisible|neon]`` writes ``DIR/robot`` and ``DIR/desk`` (``--protocol robot``
-or ``desk`` writes one, straight into DIR). ``--model`` takes a saved extended model —
+[--model EXTENDED_MODEL_JSON] [--device invisible|neon]`` writes ``DIR/robot`` and
+``DIR/desk`` (``--protocol robot`` or ``desk`` writes one, straight into DIR); ``--device``
+simulates that device's measured geometry (``core.device``). ``--model`` takes a saved extended model —
 a JSON object ``{"effects": {name: [values]}}`` (what ``gazecorr diagnose`` saves; other
 keys are ignored) — whose effects are applied, then any ``--effect`` on top (same name:
 the command line wins).

@@ -104,8 +104,8 @@ EFFECTS: dict[str, Effect] = {
         Effect(
             "eye_position", ("dx_mm", "dy_mm", "dz_mm"), ("mm", "mm", "mm"), (0.0, 0.0, 0.0),
             ((5.0, 15.0), (3.0, 10.0), (5.0, 15.0)),
-            "The wearer's eyes sit elsewhere relative to the scene camera than the nominal "
-            "(65, 5, −25) mm: another face shape, nose-pad fit or frame size moves the "
+            "The wearer's eyes sit elsewhere relative to the scene camera than the device's "
+            "nominal geometry (core.device): another face shape, nose-pad fit or frame size moves the "
             "origin of the gaze rays, so the parallax differs from the nominal model.",
             "Residual ∝ (1/z − 1/Z0): grows toward near targets, along the direction of the "
             "lateral eye displacement; almost nothing at Z0.",

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.device import PARALLAX_BASELINE_MM
 from pupil_gazecorr.core.geometry import Plane, angular_error_deg, plane_from_pose, to_angular
 from pupil_gazecorr.correction import CORRECTED_STATUSES, CorrectionRecord, GazeCorrector
 from pupil_gazecorr.screen import KnownPose
@@ -163,7 +164,9 @@ def test_uncertainty_combines_model_card_pose_and_profile(camera, identity_path)
     assert plain.uncertainty_deg == pytest.approx(0.0)   # the card states SD 0
     noisy = Pose(pose.rvec, pose.tvec, position_sd_mm=10.0)
     rec = GazeCorrector(camera, cornn=identity_path).correct(500, 500, noisy)
-    assert rec.uncertainty_deg == pytest.approx(math.degrees(65.0 * 10.0 / 500.0 ** 2), rel=1e-6)
+    # the parallax baseline is the registry's Invisible eye offset (core.device)
+    want = math.degrees(PARALLAX_BASELINE_MM * 10.0 / 500.0 ** 2)
+    assert rec.uncertainty_deg == pytest.approx(want, rel=1e-6)
 
 
 def test_plane_from_a_pose_faces_the_camera():
@@ -231,7 +234,8 @@ def test_a_real_screen_pose_from_a_rendered_frame_drives_the_pipeline(camera, or
           f"{uv_err:.2f} mm, uncertainty {out['uncertainty_deg'][0]:.4f}° "
           f"(position SD {pose.quality.position_sd_mm:.2f} mm)")
     assert err.max() < 0.05 and uv_err < 2.0
-    expected = math.degrees(65.0 * pose.quality.position_sd_mm / np.linalg.norm(pose.tvec) ** 2)
+    expected = math.degrees(PARALLAX_BASELINE_MM * pose.quality.position_sd_mm
+                            / np.linalg.norm(pose.tvec) ** 2)
     assert out["uncertainty_deg"][0] == pytest.approx(expected, rel=1e-6)
 
 
