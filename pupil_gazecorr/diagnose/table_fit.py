@@ -44,6 +44,7 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from ..core.device import CITATION, FIRST_ESTIMATE_EYE_MM, PRIOR_Z0_MM, device_spec
+from ..core.errors import FormatError
 from ..sim.model import DeviceModel, Wearer, wearer_gaze_angles
 from .tables import AccuracyTable
 
@@ -251,7 +252,12 @@ def fit_device(table: AccuracyTable, device: str, *, far_mm: float = 280.0) -> d
     t = table.select(table.device == device)
     relative = bool(t.relative.any())
     if relative and not t.relative.all():
-        raise ValueError(f"{table.source}: device {device!r} mixes relative and absolute rows")
+        raise FormatError(f"{table.source}: device {device!r} mixes relative and absolute rows")
+    n_wearers = len(np.unique(t.wearer))
+    if 2 * len(t) - 2 * n_wearers < len(PARAMS) + 1:
+        raise FormatError(f"{table.source}: device {device!r}: {len(t)} rows of {n_wearers} "
+                          f"wearer(s) cannot tell the geometry (each wearer's constant takes "
+                          f"one row per component; need more rows per wearer)")
     registry = _reference(device)
     # the flexible model's fit sets the extra scatter τ once, for every model and fold
     prob = _problem(t)
@@ -262,7 +268,9 @@ def fit_device(table: AccuracyTable, device: str, *, far_mm: float = 280.0) -> d
         r, _ = prob.residuals(flex.params, np.ones(len(t), bool))
         tau = _tau(r, prob.weights, flex.dof)
         prob = _problem(t, tau)
-    folds = distance_ranges(t.distance_mm) % 2
+    ranges = distance_ranges(t.distance_mm)
+    n_ranges = int(ranges.max() + 1)
+    folds = ranges % 2
 
     models: dict[str, dict] = {}
     for name, ref in (("nominal", NOMINAL), ("registry", registry)):
@@ -289,12 +297,20 @@ def fit_device(table: AccuracyTable, device: str, *, far_mm: float = 280.0) -> d
                                          for k, v in fit.se.items()},
                         "not_identifiable": ni, "chi2": fit.chi2, "dof": fit.dof,
                         "heldout_error_deg": _errors(ho, prob, far_mm)}
-    best = min(cands, key=lambda k: models[k]["heldout_error_deg"]["weighted_rms"])
+    def heldout_score(k: str) -> float:
+        v = models[k]["heldout_error_deg"]["weighted_rms"]
+        return math.inf if v is None else v
+
+    # the lower held-out error; with one distance range there is none: the simpler model
+    best = min(cands, key=heldout_score)
+    if all(math.isinf(heldout_score(k)) for k in cands):
+        best = "geometry"
     fit, ni = cands[best]
     all_rows = np.ones(len(t), bool)
     r_all, c = prob.residuals(fit.params, all_rows)
-    near_gain = (models["geometry"]["heldout_error_deg"]["all"]
-                 - models["geometry+near_depth"]["heldout_error_deg"]["all"])
+    ho_g = models["geometry"]["heldout_error_deg"]["all"]
+    ho_n = models["geometry+near_depth"]["heldout_error_deg"]["all"]
+    near_gain = None if ho_g is None or ho_n is None else ho_g - ho_n
     wearers = np.unique(t.wearer)
     rep = {
         "device": device, "relative": relative, "n_rows": len(t),
@@ -308,8 +324,9 @@ def fit_device(table: AccuracyTable, device: str, *, far_mm: float = 280.0) -> d
         "tau_deg": tau,
         "heldout_error_deg": {k: v["heldout_error_deg"] for k, v in models.items()},
         "models": models,
-        "split": {"kind": "alternate distance ranges", "n_ranges": int(distance_ranges(
-            t.distance_mm).max() + 1), "far_mm": far_mm},
+        "split": {"kind": "alternate distance ranges", "n_ranges": n_ranges, "far_mm": far_mm,
+                  "note": None if n_ranges >= 2 else "one distance only: no held-out error; "
+                  "the simpler model is reported"},
         "residual_deg": r_all.tolist(),
         "distances_mm": t.distance_mm.tolist(),
         "curves_deg": {m: (prob.offsets + prob.residuals(models[m]["params"], all_rows)[0]).tolist()
@@ -372,12 +389,20 @@ def to_text(rep: dict) -> str:
         for k, why in d["not_identifiable"].items():
             out.append(f"    not identifiable: {k} ({why})")
         nd = d["near_depth"]
-        out.append(f"  near_depth effect: {nd['fitted_mm']:.0f} mm, held-out gain "
-                   f"{nd['heldout_gain_deg']:+.3f}° ({'kept' if nd['kept'] else 'not kept'})")
+        gain = "—" if nd["heldout_gain_deg"] is None else f"{nd['heldout_gain_deg']:+.3f}°"
+        out.append(f"  near_depth effect: {nd['fitted_mm']:.0f} mm, held-out gain {gain} "
+                   f"({'kept' if nd['kept'] else 'not kept'})")
         out.append(f"  held-out mean 2D error (°; alternate distance ranges): all / {far}")
         for m in ("nominal", "registry", "geometry", "geometry+near_depth"):
             e = ho[m]
             fmt = [("—" if e[k] is None else f"{e[k]:.3f}") for k in ("all", far)]
             out.append(f"    {m:20s} {fmt[0]:>7s} / {fmt[1]:>7s}  (n = {e['n_rows']})")
         out.append(f"  extra scatter beyond the stated SEs: τ = {d['tau_deg']:.3f}°")
+        if d["split"]["note"]:
+            out.append(f"  note: {d['split']['note']}")
+        if "wearer_bias_deg" in d:
+            out.append("  wearer bias (°): " + ", ".join(
+                f"{w} ({b[0]:+.2f}, {b[1]:+.2f})" for w, b in d["wearer_bias_deg"].items()))
+        out.append("  (registry = core.device's entry, fitted to the walking-task table of "
+                   "Niehorster et al.: on that table its figure is not held out)")
     return "\n".join(out) + "\n"

@@ -170,3 +170,27 @@ def test_cli_diagnoses_a_table_and_refuses_a_bad_one(walking, tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "line 2, column 'offset_x_deg'" in r.stderr and r.stderr.strip().count("\n") == 0
+
+
+def test_one_distance_gives_no_heldout_figure_and_claims_no_lateral_eye(tmp_path, monkeypatch):
+    # a glassesValidator-like table: one poster distance, a 5 × 3 grid of targets
+    monkeypatch.setattr(sys.modules[__name__], "DISTANCES", np.array([650.0]))
+    truth = DeviceModel(camera=CameraModel.invisible_default(), eye_mm=(46.0, 5.0, -25.0),
+                        near_mm=0.0)
+    dirs = [(a, b) for a in (-15.0, -7.5, 0.0, 7.5, 15.0) for b in (-10.0, 0.0, 10.0)]
+    t = synthetic_table(tmp_path / "t.csv", truth, n_wearers=3, directions=dirs)
+    rep = fit_device(t, "invisible")
+    assert rep["split"]["n_ranges"] == 1 and rep["split"]["note"]
+    assert rep["heldout_error_deg"]["geometry"]["all"] is None
+    assert {"eye_x_mm", "eye_y_mm", "z0_mm"} <= set(rep["not_identifiable"])
+    assert rep["extended"] == "geometry" and not rep["near_depth"]["kept"]
+
+
+def test_too_few_rows_is_a_clear_error(tmp_path):
+    from pupil_gazecorr.core.errors import FormatError
+
+    p = tmp_path / "t.csv"
+    p.write_text("device,wearer,distance_mm,target_x_deg,target_y_deg,offset_x_deg,offset_y_deg\n"
+                 "neon,w1,500,0,0,1,1\nneon,w1,900,0,0,1,1\n")
+    with pytest.raises(FormatError, match="2 rows of 1 wearer.*cannot tell the geometry"):
+        diagnose_table(read_accuracy_table(p))
