@@ -23,6 +23,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="report held-out error separately beyond this distance (default 280)")
 
 
+def _save_model(path: str, rep: dict) -> None:
+    """``--save-model``: one device's extended model, as effects on its registry entry."""
+    from ..core.atomic import atomic_write_json
+    from ..core.errors import FormatError
+    from .table_fit import extended_model_effects
+
+    devices = list(rep["devices"])
+    if len(devices) != 1:
+        raise FormatError(f"--save-model: the table holds {', '.join(devices)}; choose one "
+                          "with --device")
+    dev = devices[0]
+    atomic_write_json(path, {
+        "schema": "gazecorr.extended_model/1", "device_name": dev,
+        "effects": extended_model_effects(rep, dev),
+        "provenance": {"source": rep["source"], "fit": "diagnose.table_fit",
+                       "extended": rep["devices"][dev]["extended"],
+                       "use": f"gazecorr simulate --device {dev} --model {path}"}})
+
+
 def run_table(args: argparse.Namespace) -> int:
     from ..core.atomic import atomic_write_json
     from .table_fit import diagnose_table, to_text
@@ -37,6 +56,8 @@ def run_table(args: argparse.Namespace) -> int:
         from .table_figures import write_table_figure
 
         write_table_figure(table, rep, args.figures)
+    if args.save_model:
+        _save_model(args.save_model, rep)
     if not args.quiet:
         sys.stdout.write(to_text(rep))
     return 0

@@ -371,6 +371,16 @@ def diagnose_table(table: AccuracyTable, *, far_mm: float = 280.0) -> dict:
             "devices": {d: fit_device(table, d, far_mm=far_mm) for d in table.devices()}}
 
 
+def extended_model_effects(rep: dict, device: str) -> dict[str, list[float]]:
+    """The device's extended model as registered effects on top of its registry entry
+    (``gazecorr simulate --device DEVICE --model FILE`` reproduces the fitted curve)."""
+    d = rep["devices"][device]
+    p, ref = d["params"], _reference(device)
+    return {"eye_position": [p["eye_x_mm"] - ref["eye_x_mm"], p["eye_y_mm"] - ref["eye_y_mm"],
+                             p["eye_z_mm"] - ref["eye_z_mm"]],
+            "implicit_depth": [p["z0_mm"]], "near_depth": [p["near_mm"]]}
+
+
 def to_text(rep: dict) -> str:
     """A short human report."""
     out = [f"Accuracy table {rep['source']} ({rep['form']})"]

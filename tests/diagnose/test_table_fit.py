@@ -194,3 +194,32 @@ def test_too_few_rows_is_a_clear_error(tmp_path):
                  "neon,w1,500,0,0,1,1\nneon,w1,900,0,0,1,1\n")
     with pytest.raises(FormatError, match="2 rows of 1 wearer.*cannot tell the geometry"):
         diagnose_table(read_accuracy_table(p))
+
+
+def test_saved_extended_model_makes_the_simulator_reproduce_the_fitted_curve(walking, tmp_path):
+    from pupil_gazecorr.sim.effects import apply_effects
+    from pupil_gazecorr.sim.model import Wearer
+
+    t, _ = walking
+    out = tmp_path / "neon.json"
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "diagnose", t.source,
+                        "--device", "neon", "--save-model", str(out), "--json",
+                        str(tmp_path / "rep.json"), "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    saved = json.loads(out.read_text())
+    rep = json.loads((tmp_path / "rep.json").read_text())["devices"]["neon"]
+    dev, w = apply_effects(DeviceModel.for_device("neon"), Wearer(noise_deg=0.0),
+                           saved["effects"])
+    neon = t.select(t.device == "neon")
+    tg = neon.targets_mm
+    ray = dev.camera.pixels_to_rays(simulate_gaze_pixels(tg, 0.0, dev, w))
+    sim = np.degrees(np.stack([np.arctan2(ray[:, 0], ray[:, 2]),
+                               np.arctan2(ray[:, 1], ray[:, 2])], 1))
+    fitted = np.asarray(rep["curves_deg"][rep["extended"]])
+    # equal up to the fitted constant per component (the relative table's removed mean)
+    d = (sim - fitted) - (sim - fitted).mean(0)
+    assert np.abs(d).max() < 1e-3
+    r = subprocess.run([sys.executable, "-m", "pupil_gazecorr.cli", "diagnose", t.source,
+                        "--save-model", str(tmp_path / "both.json")], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "choose one with --device" in r.stderr
