@@ -119,7 +119,8 @@ class _Session:
 
 
 def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: float,
-              calnn_path: Path | None = None, rows_out: list | None = None
+              calnn_path: Path | None = None, rows_out: list | None = None,
+              glasses: str = "invisible"
               ) -> tuple[tuple[float, float], str, int]:
     """ρ (radians) from CalNN (paper Eq. 6) over a few fixations at three distances.
 
@@ -131,7 +132,7 @@ def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: fl
     already removes.)
     """
     try:
-        calnn = load_model(calnn_path, "calnn")
+        calnn = load_model(calnn_path, "calnn", glasses)   # that device's bundled CalNN
         missing = ""
     except Exception as exc:  # a missing model is reported, never hidden
         calnn, missing = None, str(exc).split(":")[0]
@@ -171,12 +172,14 @@ def calibrate(session: _Session, per_distance: int, settle_s: float, dwell_s: fl
     return (float(rho[0]), float(rho[1])), "CalNN (paper Eq. 6)", len(rows)
 
 
-def fit_wearer(rows: list) -> WearerGeometry | None:
-    """The wearer's geometry from the calibration fixations (None without any)."""
+def fit_wearer(rows: list, glasses: str = "invisible") -> WearerGeometry | None:
+    """The wearer's geometry, relative to ``glasses``' nominal one, from the calibration
+    fixations (None without any)."""
     if len(rows) < 2:
         return None
     tg, tan, nrm, dist = (np.array([r[k] for r in rows], float) for k in range(4))
-    return fit_geometry(tg, tan, nrm, dist, source=f"{len(rows)} demo calibration fixations")
+    return fit_geometry(tg, tan, nrm, dist, device=glasses,
+                        source=f"{len(rows)} demo calibration fixations")
 
 
 def evaluate(session: _Session, targets_per_distance: int, settle_s: float, dwell_s: float,
@@ -249,7 +252,9 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from ..sim.model import DeviceModel
     from .device import SimulatedDevice
+    from .neon import neon_camera
     from .world import SimWorld
 
     # aiortsp logs each stream's end at ERROR; the demo reports what matters itself.
@@ -258,16 +263,19 @@ def run(args: argparse.Namespace) -> int:
     targets = len(target_grid(12 if args.seconds >= 15 else 6, 530.0, 300.0))
     per_fix = max(0.15, float(args.seconds) / (len(DISTANCES_CM) * targets))
     settle_s, dwell_s = 0.4 * per_fix, 0.6 * per_fix
-    from ..sim.model import DeviceModel, Wearer
+    from ..sim.model import Wearer
 
-    eye0, z0 = nominal_geometry("invisible")
-    device = DeviceModel(eye_mm=tuple(e + d for e, d in zip(eye0, DEMO_EYE_OFFSET_MM)), z0_mm=z0)
+    glasses = getattr(args, "device", "invisible")
+    eye0, z0 = nominal_geometry(glasses)
+    device = DeviceModel.for_device(glasses, camera=neon_camera() if glasses == "neon" else None)
+    device = device.replace(eye_mm=tuple(e + d for e, d in zip(eye0, DEMO_EYE_OFFSET_MM)))
     world = SimWorld(device=device, wearer=Wearer("sim", bias_deg=(1.2, -0.6), gain=DEMO_GAIN,
                                                   noise_deg=0.2), seed=args.seed)
     use_geometry = getattr(args, "calibration", "geometry") == "geometry"
     geometry = None
     t0 = time.monotonic()
-    with SimulatedDevice(transport=args.transport, world=world) as sim:
+    with SimulatedDevice(transport=args.transport, world=world,
+                         neon=glasses == "neon") as sim:
         print(f"simulated Companion at {sim.address}:{sim.port} ({args.transport}); "
               f"wearer bias {world.wearer.bias_deg} deg, noise {world.wearer.noise_deg} deg RMS, "
               f"eye {tuple(round(v, 1) for v in device.eye_mm)} mm (nominal {eye0}), "
@@ -277,8 +285,9 @@ def run(args: argparse.Namespace) -> int:
             session = _Session(sim, client, corrected)
             if corrected:
                 cal_rows: list = []
-                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn, cal_rows)
-                geometry = fit_wearer(cal_rows)
+                rho, how, n_cal = calibrate(session, 5, settle_s, dwell_s, args.calnn, cal_rows,
+                                            getattr(client, "glasses", None) or glasses)
+                geometry = fit_wearer(cal_rows, getattr(client, "glasses", None) or glasses)
                 kept = geometry if use_geometry and geometry is not None \
                     and not geometry.fit.get("fallback") else None
                 client.set_profile(Profile("demo-wearer", rho_rad=rho,
@@ -320,6 +329,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_json(args.json, {
             "data": "simulated", "protocol": "desk grid (demo)", "corrected": corrected,
+            "device": glasses,
             "split": ("calibration and evaluation are separate fixations of the same simulated "
                       "wearer; calibration targets are at other screen positions"),
             "correction_unavailable_reason": None if corrected else reason,
@@ -328,8 +338,8 @@ def run(args: argparse.Namespace) -> int:
                             "geometry": None if geometry is None else geometry.to_dict(),
                             "correction": ("geometry" if use_geometry and geometry is not None
                                            and not geometry.fit.get("fallback") else "calnn")},
-            "wearer": world.wearer.to_dict(), "device": {"eye_mm": list(device.eye_mm),
-                                                         "nominal_eye_mm": list(eye0)},
+            "wearer": world.wearer.to_dict(),
+            "wearer_geometry": {"eye_mm": list(device.eye_mm), "nominal_eye_mm": list(eye0)},
             "per_distance": rows,
             "elapsed_s": round(elapsed, 2)})
         print(f"json: {args.json}")

@@ -43,16 +43,11 @@ PARAMETERS = ("eye_x", "eye_y", "eye_z", "gain")
 def nominal_geometry(device: str = "invisible") -> tuple[tuple[float, float, float], float]:
     """The nominal eye position (mm, camera frame) and implicit depth Z0 (mm) of a device.
 
-    The ONE place this package asks for them (issue 15 routes it to the per-device
-    registry ``core.device.device_spec(name)``; until then every device gets
-    ``core.device.NOMINAL_EYE_MM`` / ``NOMINAL_Z0_MM``).
+    The ONE place the correction asks for them: the device registry
+    (:func:`pupil_gazecorr.core.device.device_spec`), whose numbers say their provenance.
     """
-    spec = getattr(_device, "device_spec", None)
-    if callable(spec):  # the registry, once it exists
-        s = spec(device)
-        return tuple(float(v) for v in s.eye_mm), float(s.z0_mm)  # type: ignore[return-value]
-    return (tuple(float(v) for v in _device.NOMINAL_EYE_MM),  # type: ignore[return-value]
-            float(_device.NOMINAL_Z0_MM))
+    s = _device.device_spec(device)
+    return tuple(float(v) for v in s.eye_mm), float(s.z0_mm)  # type: ignore[return-value]
 
 
 def _finite(values: Any, n: int, what: str) -> tuple[float, ...]:

@@ -37,12 +37,22 @@ _JSON_KEYS = (mc.META_TRAINED_ON, mc.META_EVALUATION, mc.META_TRAINING_OFFSET, m
               mc.META_GEOMETRY)
 
 
-def v1_geometry() -> dict:
-    """The training geometry assumed for a contract-v1 model: the nominal Invisible one."""
-    from ..core.device import NOMINAL_EYE_MM, NOMINAL_Z0_MM
+def device_of(trained_on: dict | None) -> str:
+    """The kind of glasses (``core.device`` name) a model's ``trained_on`` names; Invisible
+    when it names none (every model before the device registry was trained for it)."""
+    from ..core.device import device_from_label
 
-    return {"device": "invisible", "eye_mm": [float(v) for v in NOMINAL_EYE_MM],
-            "z0_mm": float(NOMINAL_Z0_MM), "assumed": True}
+    return device_from_label((trained_on or {}).get("device", ""))
+
+
+def v1_geometry(trained_on: dict | None = None) -> dict:
+    """The training geometry assumed for a contract-v1 model: the registry's nominal one of
+    the device its ``trained_on`` names (Pupil Invisible when it names none)."""
+    from ..core.device import device_spec
+
+    spec = device_spec(device_of(trained_on))
+    return {"device": spec.name, "eye_mm": [float(v) for v in spec.eye_mm],
+            "z0_mm": float(spec.z0_mm), "assumed": True}
 
 
 def _session_options():
@@ -117,7 +127,7 @@ class OnnxModel:
         #: What reading an older contract assumed (None for a v2 file).
         self.migration_note: str | None = None
         if self.contract == "1":
-            g = v1_geometry()
+            g = v1_geometry(self.metadata.get(mc.META_TRAINED_ON))
             self.geometry = g
             self.migration_note = (f"{self.path.name}: model contract v1 states no training "
                                    f"geometry; the nominal one is assumed (eye {g['eye_mm']} mm, "
@@ -305,37 +315,50 @@ def geometry_metadata(device: str, eye_mm, z0_mm: float) -> str:
                        "z0_mm": float(z0_mm)})
 
 
-def bundled_path(kind: str) -> Path:
-    """Path of the bundled model of ``kind`` (``<kind>.onnx`` in ``models/assets``)."""
+def bundled_path(kind: str, device: str = "invisible") -> Path:
+    """Path of the bundled model of ``kind`` for a kind of glasses (``core.device``):
+    Pupil Invisible's is ``models/assets/<kind>.onnx``, another device's
+    ``models/assets/<device>/<kind>.onnx``."""
+    from ..core.device import device_spec
+
     if kind not in mc.KINDS:
         raise ModelError(f"unknown model kind {kind!r}; expected one of {mc.KINDS}")
-    return BUNDLED_DIR / f"{kind}.onnx"
+    try:
+        name = device_spec(device).name
+    except ValueError as exc:
+        raise ModelError(str(exc)) from None
+    folder = BUNDLED_DIR if name == "invisible" else BUNDLED_DIR / name
+    return folder / f"{kind}.onnx"
 
 
-def bundled_available(kind: str) -> bool:
-    """Whether a bundled model of ``kind`` is installed (the file exists)."""
-    return bundled_path(kind).is_file()
+def bundled_available(kind: str, device: str = "invisible") -> bool:
+    """Whether a bundled model of ``kind`` for ``device`` is installed (the file exists)."""
+    return bundled_path(kind, device).is_file()
 
 
-def load_bundled(kind: str) -> OnnxModel:
-    """The bundled default CorNN or CalNN.
+def load_bundled(kind: str, device: str = "invisible") -> OnnxModel:
+    """The bundled default CorNN or CalNN of a kind of glasses (default Pupil Invisible).
 
     Raises
     ------
     ModelError
-        When it is not installed (:data:`BUNDLE_COMMAND` writes it) or violates the contract.
+        When there is none for that device (never another device's instead) or it violates
+        the contract.
     """
-    path = bundled_path(kind)
+    path = bundled_path(kind, device)
     if not path.is_file():
-        raise ModelError(f"no bundled {kind} model at {path}: `{BUNDLE_COMMAND}` writes it, "
+        cmd = BUNDLE_COMMAND if device == "invisible" else f"{BUNDLE_COMMAND} --glasses {device}"
+        raise ModelError(f"no bundled {kind} model for {device} at {path}: `{cmd}` writes it, "
                          f"or pass a model path")
     return OnnxModel(path, kind=kind)
 
 
-def load_model(model: str | os.PathLike[str] | OnnxModel | None, kind: str) -> OnnxModel:
-    """A model from a path, an already loaded model, or the bundled default (``None``)."""
+def load_model(model: str | os.PathLike[str] | OnnxModel | None, kind: str,
+               device: str = "invisible") -> OnnxModel:
+    """A model from a path, an already loaded model, or the bundled default of ``device``
+    (``None``)."""
     if model is None:
-        return load_bundled(kind)
+        return load_bundled(kind, device)
     if isinstance(model, OnnxModel):
         if model.kind != kind:
             raise ModelError(f"{model.path}: is a {model.kind!r} model, a {kind!r} model is needed")

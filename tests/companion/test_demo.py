@@ -36,7 +36,7 @@ def test_demo_runs_and_reports_raw_and_corrected_per_distance(tmp_path, artifact
     assert np.all(np.isfinite(raw)) and raw[0] > raw[-1] + 1.0  # parallax shrinks with distance
     assert all(r["n_fixations"] > 0 for r in rows)
     # the simulated wearer is not the nominal one: eye off the nominal eye, gain ≠ 1
-    assert report["device"]["eye_mm"] != report["device"]["nominal_eye_mm"]
+    assert report["wearer_geometry"]["eye_mm"] != report["wearer_geometry"]["nominal_eye_mm"]
     assert report["wearer"]["gain"] != 1.0
     if report["corrected"]:
         cor = np.array([r["corrected_deg"] for r in rows])
