@@ -15,7 +15,6 @@ ratios measured in one run are comparable, absolute times less so.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -25,6 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._timing import best_seconds
+from pupil_gazecorr.core.atomic import atomic_write_json
 
 
 def bench(seed: int = 0) -> dict:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, v in out.items():
         print(f"{k:30s} {v:.4g}" if isinstance(v, float) else f"{k:30s} {v}")
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+        atomic_write_json(args.json, out)
     return 0 if out["meets_requirement"] else 1
 
 

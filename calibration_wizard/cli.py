@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     dev.add_argument("--port", type=int, default=8080, help="Companion HTTP port (default 8080)")
     dev.add_argument("--discover-s", type=float, default=10.0, help="discovery time (s)")
     dev.add_argument("--scene-camera", type=Path, metavar="PATH",
-                     help="the unit's scene_camera.json (e.g. from a Pupil Cloud export of it); "
+                     help="the unit's scene_camera.json (e.g. from a Pupil Cloud export of it) "
+                          "or a Neon calibration.bin; "
                           "default: Neon's own calibration, else the Invisible defaults. Use "
                           "the intrinsics the plugin and correct-recording will use: rho is "
                           "measured through them (the profile records which)")
@@ -145,7 +146,8 @@ def load_scene_camera(args) -> None:
     from pupil_gazecorr.core.camera import CameraModel
 
     if isinstance(getattr(args, "scene_camera", None), (str, Path)):
-        args.scene_camera = CameraModel.from_scene_camera_json(Path(args.scene_camera).resolve())
+        # A scene_camera.json, or a Neon calibration.bin (its source is then neon:<serial>).
+        args.scene_camera = CameraModel.from_file(Path(args.scene_camera).resolve())
 
 
 def pick_camera(args, device):

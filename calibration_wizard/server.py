@@ -25,6 +25,8 @@ from typing import Any
 import cv2
 from aiohttp import web
 
+from pupil_gazecorr.core.validate import check_number
+
 from .screen_geometry import ScreenGeometry, load_screen, save_screen
 
 TOKEN_HEADER = "X-Gazecorr-Token"
@@ -58,6 +60,30 @@ def guard(token: str):
         return await handler(request)
 
     return middleware
+
+
+def screen_from_body(body: Any) -> ScreenGeometry:
+    """The screen geometry of an ``/api/screen`` request, every field checked (type,
+    finiteness, physical range); ValueError (a FormatError) or KeyError naming the field."""
+    if not isinstance(body, dict):
+        raise ValueError("expected a JSON object")
+    key = body["key"]
+    if not isinstance(key, str) or not 0 < len(key) <= 200:
+        raise ValueError(f"'key' must be a non-empty text of at most 200 characters, got {key!r}")
+    w = int(check_number(body["width_px"], "'width_px'", 100, 100_000, integer=True))
+    h = int(check_number(body["height_px"], "'height_px'", 100, 100_000, integer=True))
+    if body.get("card_width_px") is not None:
+        card = check_number(body["card_width_px"], "'card_width_px'", 50, 20_000)
+        geom = ScreenGeometry.from_card(key, w, h, card)
+    elif body.get("width_mm") is not None:
+        geom = ScreenGeometry.from_size_mm(key, w, h, check_number(body["width_mm"],
+                                                                   "'width_mm'", 50, 5000))
+    else:
+        raise KeyError("card_width_px or width_mm")
+    if not 50 <= geom.width_mm <= 5000 or not 30 <= geom.height_mm <= 5000:
+        raise ValueError(f"a screen of {geom.width_mm:.0f} x {geom.height_mm:.0f} mm is outside "
+                         "50–5000 mm wide and 30–5000 mm high")
+    return geom
 
 
 class WizardApp:
@@ -147,21 +173,16 @@ class WizardApp:
             return web.json_response({"error": "the session has started"}, status=409)
         body = await _json(request)
         try:
-            key = str(body["key"])
-            w, h = int(body["width_px"]), int(body["height_px"])
-            if body.get("card_width_px") is not None:
-                geom = ScreenGeometry.from_card(key, w, h, float(body["card_width_px"]))
-            elif body.get("width_mm") is not None:
-                geom = ScreenGeometry.from_size_mm(key, w, h, float(body["width_mm"]))
-            else:
-                raise KeyError("card_width_px or width_mm")
+            geom = screen_from_body(body)
         except (KeyError, TypeError, ValueError) as exc:
             return web.json_response({"error": f"bad screen measurement: {exc}"}, status=400)
-        save_screen(geom, self.config_dir)
-        self.screen = geom
-        self.session = await asyncio.get_running_loop().run_in_executor(
+        # Validated above; remembered only once a session has started with it, so a
+        # measurement that cannot be used never becomes the screen's saved geometry.
+        session = await asyncio.get_running_loop().run_in_executor(
             None, self.start_session, geom)
+        self.screen, self.session = geom, session
         self.layout = getattr(self.session, "layout", None)
+        save_screen(geom, self.config_dir)
         return web.json_response({"screen": geom.to_dict()})
 
     async def api_key(self, request: web.Request) -> web.Response:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
+from typing import NoReturn
 
 #: name → ("module[:configure function]", help). The function defaults to configure_parser.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -43,13 +45,50 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_errors(parser: argparse.ArgumentParser) -> None:
+    """Make ``parser`` and its subcommands' parsers report a usage error as one line
+    (``<prog>: error: ... (see --help)``, status 2) instead of usage text plus the line."""
+
+    def error(message: str, prog: str = parser.prog) -> NoReturn:
+        sys.stderr.write(f"{prog}: error: {message} (see {prog} --help)\n")
+        sys.exit(2)
+
+    parser.error = error  # type: ignore[method-assign]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in set(action.choices.values()):
+                _one_line_errors(sub)
+
+
+#: Exceptions that are bad input or a bad environment, not a bug: one line and status 2.
+#: A ``FormatError`` is also a ``ValueError``; a bare ``ValueError`` from deep inside is
+#: a bug (its input should have been checked where it entered) and shows its traceback.
+def _expected() -> tuple[type[BaseException], ...]:
+    from .core.errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
+
+    return (GazeCorrError, OSError, UnicodeError)
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        where = exc.filename if exc.filename2 is None else f"{exc.filename} → {exc.filename2}"
+        return f"{where}: {exc.strerror}"
+    if isinstance(exc, UnicodeDecodeError):
+        return f"not UTF-8 text (byte {exc.start}): {exc.reason}"
+    text = " ".join(str(exc).split())   # one line, whatever the message held
+    return text or type(exc).__name__
+
+
 def run_subcommand(parser: argparse.ArgumentParser, argv: list[str],
                    interrupted: str = "interrupted") -> int:
     """Parse ``argv`` and run the chosen subcommand's ``func``, as a command line does.
 
-    Shared by ``gazecorr`` and ``gazecorr-train``. Bad input (a
-    :class:`~.errors.GazeCorrError` or a missing file) is one line on stderr,
-    ``<prog> <command>: error: ...``, and exit status 2, not a traceback; Ctrl-C prints
+    Shared by ``gazecorr`` and ``gazecorr-train``. Every expected failure — bad input
+    (a :class:`~.errors.GazeCorrError`, e.g. a ``FormatError`` naming file, row and column),
+    a file that is missing, unreadable or in the way (any ``OSError``), bytes that are not
+    text (``UnicodeError``), a bad option (argparse) — is one line on stderr,
+    ``<prog> <command>: error: ...``, and exit status 2, never a traceback. Anything else
+    is a bug: its traceback, then a line saying so, and status 1. Ctrl-C prints
     ``interrupted`` and gives 130. No subcommand prints the help (status 0 without
     arguments, else 2).
 
@@ -58,20 +97,25 @@ def run_subcommand(parser: argparse.ArgumentParser, argv: list[str],
     int
         The exit status.
     """
+    _one_line_errors(parser)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0 if not argv else 2
-    from .core.errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
-
+    expected = _expected()
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(interrupted, file=sys.stderr)
         return 130
-    except (GazeCorrError, FileNotFoundError) as exc:
-        print(f"{parser.prog} {args.command}: error: {exc}", file=sys.stderr)
+    except expected as exc:
+        print(f"{parser.prog} {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2
+    except Exception:
+        traceback.print_exc()
+        print(f"{parser.prog} {args.command}: internal error: this is a bug in pupil-gazecorr, "
+              "not in your input; please report it with the traceback above", file=sys.stderr)
+        return 1
 
 
 def main(argv: list[str] | None = None) -> int:

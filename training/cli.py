@@ -22,7 +22,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from pupil_gazecorr.core.errors import GazeCorrError
+from pupil_gazecorr.core.errors import FormatError, GazeCorrError
+from pupil_gazecorr.core.validate import check_output_dir, finite_option, int_option
 from pupil_gazecorr.models import BUNDLED_DIR as BUNDLE_DIR
 
 BUNDLE_COMMAND = "gazecorr-train bundle --preset cpu --seed 0"
@@ -59,10 +60,12 @@ def _common_train(p: argparse.ArgumentParser) -> None:
                    help="run folder (config, checkpoints, metrics, logs); default runs/<name>")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in --run from its last checkpoint")
-    p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
-    p.add_argument("--max-minutes", type=float, default=None,
+    p.add_argument("--epochs", type=int_option(1, 1_000_000), default=None,
+                   help="override the preset's epochs")
+    p.add_argument("--max-minutes", type=finite_option(0.0, 100_000.0), default=None,
                    help="override the preset's time limit per network (minutes)")
-    p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
+    p.add_argument("--seed", type=int_option(0, 2**32 - 1), default=None,
+                   help="override the preset's seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -85,13 +88,39 @@ def cmd_train(args) -> int:
 
     cfg = _config(args)
     _threads(cfg)
-    ds = read_dataset(args.dataset)
-    test = load_with_truth(args.test) if args.test else None
     run = args.run or Path("runs") / f"{cfg.name}-{Path(args.dataset).resolve().name}"
+    # Everything that can fail is checked before the first epoch, and before the run folder
+    # exists: a bad --out must not cost a training, nor leave a half run behind.
+    check_output_dir(args.out, "--out")
+    check_output_dir(run, "--run")
+    ds = read_dataset(args.dataset)
+    check_training_data(ds, cfg, str(args.dataset))
+    test = load_with_truth(args.test) if args.test else None
     run_pipeline(ds, cfg, args.out, run, args.device, args.resume, test,
                  progress=not args.no_progress, command=" ".join(map(shlex.quote, sys.argv)),
                  summary=f"Trained with gazecorr-train on {args.dataset}.")
     return 0
+
+
+#: Fewer fixations than this cannot train and validate a net (the validation holds whole
+#: 150 mm blocks of target locations).
+MIN_TRAIN_FIXATIONS = 100
+
+
+def check_training_data(ds, cfg, where: str) -> None:
+    """FormatError unless ``ds`` can be trained on: enough fixations, and a split by
+    location that leaves fixations on both sides."""
+    from .preprocess import split_by_location
+
+    if len(ds) < MIN_TRAIN_FIXATIONS:
+        raise FormatError(f"{where}: {len(ds)} fixations; training needs at least "
+                          f"{MIN_TRAIN_FIXATIONS} (a robot grid has about 10,000)")
+    val = split_by_location(ds.targets_mm(), cfg.val_fraction, cfg.val_block_mm, cfg.seed)
+    if not val.any() or val.all():
+        raise FormatError(f"{where}: the split by location ({cfg.val_block_mm:g} mm blocks, "
+                          f"val_fraction {cfg.val_fraction:g}) leaves "
+                          f"{'no validation' if not val.any() else 'no training'} fixations: "
+                          "the targets cover too few places")
 
 
 def _bundle_command() -> str:

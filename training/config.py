@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pupil_gazecorr.core.atomic import read_json
 from pupil_gazecorr.core.errors import FormatError
+from pupil_gazecorr.core.validate import check_number
 
 PRESETS = Path(__file__).with_name("presets")
 
@@ -81,6 +82,12 @@ class TrainConfig:
             typ = type(getattr(cls(), k))
             if typ is bool and not isinstance(v, bool):
                 raise FormatError(f"{where}: key {k!r} must be true or false, got {v!r}")
+            if typ in (int, float) and not isinstance(v, (int, float)) or \
+                    typ is int and isinstance(v, float) and not v.is_integer() or \
+                    typ is not bool and isinstance(v, bool):
+                raise FormatError(f"{where}: key {k!r} must be {typ.__name__}, got {v!r}")
+            if typ is str and not isinstance(v, str):
+                raise FormatError(f"{where}: key {k!r} must be a string, got {v!r}")
             try:
                 out[k] = typ(v)
             except (TypeError, ValueError) as exc:
@@ -100,6 +107,22 @@ class TrainConfig:
             raise FormatError(f"{where}: layers, units, batch_size and epochs must be ≥ 1")
         if not 0.0 <= self.dropout < 1.0 or not 0.0 <= self.val_fraction < 1.0:
             raise FormatError(f"{where}: dropout and val_fraction must be in [0, 1)")
+        for key, (lo, hi) in _RANGES.items():
+            check_number(getattr(self, key), f"key {key!r}", lo, hi, where=where)
+        if self.lr <= 0.0 or self.val_block_mm <= 0.0:
+            raise FormatError(f"{where}: lr and val_block_mm must be > 0")
+
+
+#: Sane bounds (inclusive) of the numeric fields: finite, and nothing a typo makes absurd.
+_RANGES: dict[str, tuple[float, float]] = {
+    "layers": (1, 100), "units": (1, 65_536), "dropout": (0.0, 0.99), "d_weight": (0.0, 1e3),
+    "augment_count": (0, 100_000), "augment_max_deg": (0.0, 180.0),
+    "samples_per_epoch": (0, 10**9), "val_fraction": (0.0, 0.99),
+    "val_block_mm": (0.0, 1e5), "batch_size": (1, 10**7), "epochs": (1, 10**6),
+    "lr": (0.0, 10.0), "lr_min": (0.0, 10.0), "weight_decay": (0.0, 10.0),
+    "patience": (0, 10**6), "validate_every": (1, 10**6), "max_minutes": (0.0, 1e5),
+    "seed": (0, 2**32 - 1), "threads": (1, 1024),
+}
 
 
 def preset_names() -> list[str]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..core.validate import LIMITS, finite_option
 from .correct import correct_recording
 
 
@@ -14,11 +15,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", help="wearer profile name or path (default $GAZECORR_PROFILE)")
     parser.add_argument("--layout", help="marker layout JSON (default: the default layout)")
     parser.add_argument("--video", help="the scene video, if not the folder's one *.mp4")
-    parser.add_argument("--fallback-distance-mm", type=float,
+    parser.add_argument("--fallback-distance-mm", type=finite_option(*LIMITS["distance_mm"]),
                         help="fronto-parallel plane for samples without a screen pose")
     parser.add_argument("--gaze-offset", choices=("subtract", "keep"), default="subtract",
                         help="info.json's gaze_offset: subtract it before correcting (default)")
-    parser.add_argument("--max-age-s", type=float, default=0.5,
+    parser.add_argument("--max-age-s", type=finite_option(0.0, 3600.0), default=0.5,
                         help="furthest a gaze sample may be from a frame with a pose")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--no-resume", action="store_true",

@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from ..core.atomic import atomic_open, atomic_write_json
+from ..core.atomic import atomic_open, write_tied
 from ..core.camera import cloud_azimuth_elevation_deg
 from ..core.errors import FormatError
 from ..core.geometry import Plane, direction_from_angles
+from ..core.validate import LIMITS, check_number, check_output_dir
 from ..correction.corrector import GazeCorrector, ModelSource
 from ..correction.intrinsics_check import warn_if_other_intrinsics
 from ..correction.profiles import Profile
@@ -136,10 +137,19 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
 
     Returns
     -------
-    dict : the summary also written to ``gaze_corrected.json``.
+    dict : the summary also written to ``gaze_corrected.json``, with ``files``: the CSV's
+        path and SHA-256 (the summary is written after the CSV, and an old one removed
+        before it).
     """
+    if fallback_distance_mm is not None:
+        fallback_distance_mm = check_number(fallback_distance_mm, "--fallback-distance-mm",
+                                            *LIMITS["distance_mm"])
+    max_age_s = check_number(max_age_s, "--max-age-s", 0.0, 3600.0)
+    fresh_s = check_number(fresh_s, "fresh_s", 0.0, 3600.0)
     export = read_export(export_dir, video)
     out_dir = Path(out_dir) if out_dir is not None else export.folder
+    # Before the video is read (minutes): an output that cannot be written fails now.
+    check_output_dir(out_dir, "--out")
     prof = resolve_profile(profile)
     fallback = None
     if fallback_distance_mm is not None:
@@ -167,7 +177,6 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
         notes += vnotes
     out, ages = correct_export(export, corrector, poses, gaze_offset)
     path = out_dir / OUTPUT_NAME
-    write_corrected_csv(export, out, ages, path)
     statuses, counts = np.unique(out["status"], return_counts=True)
     model = corrector.cornn
     summary = {
@@ -184,7 +193,13 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
         "fallback_distance_mm": fallback_distance_mm, "max_age_s": max_age_s, "fresh_s": fresh_s,
         "notes": notes,
     }
-    atomic_write_json(out_dir / SUMMARY_NAME, summary)
-    return summary
+
+    def write_csv() -> list[Path]:
+        write_corrected_csv(export, out, ages, path)
+        return [path]
+
+    # The summary is removed first and written last, naming the CSV by its SHA-256: a run
+    # killed between the two never leaves a new CSV beside an old summary.
+    return write_tied(out_dir / SUMMARY_NAME, summary, write_csv)
 
 

@@ -22,6 +22,7 @@ import numpy.typing as npt
 from ..core.atomic import atomic_open, atomic_write_json, read_json
 from ..core.camera import CameraModel
 from ..core.errors import FormatError
+from ..core.validate import LIMITS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -79,7 +80,7 @@ def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
 
 
 def _column(path: Path, header: list[str], rows: list[list[str]], name: str, kind: type,
-            allow_empty: bool = False) -> np.ndarray:
+            allow_empty: bool = False, limit: str | None = None) -> np.ndarray:
     try:
         j = header.index(name)
     except ValueError:
@@ -94,7 +95,9 @@ def _column(path: Path, header: list[str], rows: list[list[str]], name: str, kin
     except (ValueError, OverflowError):
         for k, c in enumerate(cells):
             try:
-                int(c) if kind is int else float(c)
+                if kind is int and not 0 <= int(c) <= np.iinfo(np.int64).max:
+                    raise OverflowError
+                float(c)
             except (ValueError, OverflowError):
                 raise FormatError(f"{path}: row {k + 2}, column {name!r}: {rows[k][j]!r} is not "
                                   f"{'an integer' if kind is int else 'a number'}") from None
@@ -104,6 +107,14 @@ def _column(path: Path, header: list[str], rows: list[list[str]], name: str, kin
         if bad.size:
             k = int(bad[0])
             raise FormatError(f"{path}: row {k + 2}, column {name!r}: {rows[k][j]!r} is not finite")
+    if kind is float and limit is not None:
+        lo, hi = LIMITS[limit]
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero((out < lo) | (out > hi) | np.isinf(out))
+        if bad.size:
+            k = int(bad[0])
+            raise FormatError(f"{path}: row {k + 2}, column {name!r}: {rows[k][j]!r} is outside "
+                              f"the physical range [{lo:g}, {hi:g}]")
     return out
 
 
@@ -119,8 +130,8 @@ def read_gaze_csv(path: str | Path) -> CloudGaze:
     path = Path(path)
     header, rows = _read_csv(path)
     ts = _column(path, header, rows, "timestamp [ns]", int)
-    x = _column(path, header, rows, "gaze x [px]", float, allow_empty=True)
-    y = _column(path, header, rows, "gaze y [px]", float, allow_empty=True)
+    x = _column(path, header, rows, "gaze x [px]", float, allow_empty=True, limit="pixel")
+    y = _column(path, header, rows, "gaze y [px]", float, allow_empty=True, limit="pixel")
     if "worn" in header:
         worn = _column(path, header, rows, "worn", float, allow_empty=True)
         worn = np.where(np.isnan(worn), True, worn > 0.5)
@@ -132,8 +143,9 @@ def read_gaze_csv(path: str | Path) -> CloudGaze:
                           f"backwards ({ts[back[0] + 1]} after {ts[back[0]]})")
     az = el = None
     if "azimuth [deg]" in header and "elevation [deg]" in header:
-        az = _column(path, header, rows, "azimuth [deg]", float, allow_empty=True)
-        el = _column(path, header, rows, "elevation [deg]", float, allow_empty=True)
+        az = _column(path, header, rows, "azimuth [deg]", float, allow_empty=True, limit="angle_deg")
+        el = _column(path, header, rows, "elevation [deg]", float, allow_empty=True,
+                     limit="angle_deg")
     return CloudGaze(path, header, rows, ts, x, y, worn.astype(bool), az, el)
 
 
@@ -173,6 +185,10 @@ def read_export(folder: str | Path, video: str | Path | None = None) -> CloudExp
     except (TypeError, ValueError, IndexError, KeyError):
         raise FormatError(f"{folder / 'info.json'}: 'gaze_offset' must be two numbers (px), "
                           f"got {off!r}") from None
+    lo, hi = LIMITS["gaze_offset_px"]
+    if not all(lo <= v <= hi for v in offset):
+        raise FormatError(f"{folder / 'info.json'}: 'gaze_offset' {list(offset)} px is outside "
+                          f"the physical range [{lo:g}, {hi:g}]")
     camera = CameraModel.from_scene_camera_json(folder / "scene_camera.json")
     wt_path = folder / "world_timestamps.csv"
     world = read_world_timestamps(wt_path) if wt_path.exists() else np.zeros(0, np.int64)

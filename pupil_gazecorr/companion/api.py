@@ -56,6 +56,64 @@ def _error(status: int, message: str) -> web.Response:
     return web.json_response({"message": message, "result": None}, status=status)
 
 
+_LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
+_SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
+
+
+def _host_of(netloc: str) -> str:
+    """The host part of a ``Host`` header or an origin's ``host[:port]`` (IPv6 unbracketed)."""
+    netloc = netloc.strip().lower()
+    if netloc.startswith("["):
+        return netloc[1:].split("]", 1)[0]
+    return netloc.rsplit(":", 1)[0] if netloc.count(":") == 1 else netloc
+
+
+def host_allowed(host_header: str | None, address: str) -> bool:
+    """Whether a request's ``Host`` names this phone: a loopback name, or the address it
+    serves on (any IP literal when it serves on all interfaces). A DNS name of some other
+    site (DNS rebinding) is refused."""
+    import ipaddress
+
+    host = _host_of(host_header or "")
+    if not host:
+        return False
+    if host in _LOOPBACK_NAMES or host == address.lower():
+        return True
+    if address in ("0.0.0.0", "::", ""):
+        try:
+            ipaddress.ip_address(host)
+            return True
+        except ValueError:
+            return False
+    return False
+
+
+def host_guard(state: CompanionState):
+    """Middleware: 403 for a ``Host`` that is not this phone, and for a state-changing
+    request (POST, a websocket) that a browser sent from another origin.
+
+    The realtime API's clients send no ``Origin``; a web page does, and its cross-origin
+    ``text/plain`` POST (which needs no preflight) could otherwise start a recording.
+    """
+
+    @web.middleware
+    async def middleware(request: web.Request, handler):
+        if not host_allowed(request.host, state.address):
+            return _error(403, f"Host {request.host!r} refused")
+        origin = request.headers.get("Origin")
+        changes = (request.method not in _SAFE_METHODS
+                   or request.headers.get("Upgrade", "").lower() == "websocket")
+        if origin is not None and changes:
+            from urllib.parse import urlsplit
+
+            o = urlsplit(origin)   # same origin: the page's host:port is the Host header
+            if o.scheme not in ("http", "https") or o.netloc.lower() != request.host.lower():
+                return _error(403, f"cross-origin request from {origin!r} refused")
+        return await handler(request)
+
+    return middleware
+
+
 class CompanionApi:
     """aiohttp application serving one simulated phone's :class:`~.state.CompanionState`."""
 
@@ -71,7 +129,7 @@ class CompanionApi:
                          "recording_name_format": ["{template.name}", "{recording.date}"],
                          "items": TEMPLATE_ITEMS, "label_ids": [], "is_default_template": True,
                          "description": "Template of the simulated Companion"}
-        app = web.Application()
+        app = web.Application(middlewares=[host_guard(state)])
         r = app.router
         r.add_get("/api/status", self.status)
         r.add_post("/api/recording:start", self.recording_start)

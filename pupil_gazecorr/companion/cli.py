@@ -8,6 +8,8 @@ import signal
 import threading
 from pathlib import Path
 
+from ..core.validate import finite_option, int_option
+
 
 def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
     """``gazecorr demo``: simulated device → calibration → corrected gaze, per distance."""
@@ -16,30 +18,43 @@ def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
                         help="figure of raw vs corrected error per distance (default: %(default)s)")
     parser.add_argument("--cornn", type=Path, help="CorNN .onnx (default: the bundled one)")
     parser.add_argument("--calnn", type=Path, help="CalNN .onnx (default: the bundled one)")
-    parser.add_argument("--seconds", type=float, default=20.0,
+    parser.add_argument("--seconds", type=finite_option(1.0, 3600.0), default=20.0,
                         help="about how long the evaluation runs (default: %(default)s)")
     parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int_option(0, 2**32 - 1), default=0)
     parser.set_defaults(func=run_demo)
 
 
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    from ..core.validate import check_output_file
+    from ..models.loading import OnnxModel
     from .demo import run
 
+    # Before the device starts: outputs that cannot be written, and models named on the
+    # command line that cannot be loaded, are errors (the raw-stream fallback is only for
+    # a missing *default* model).
+    check_output_file(args.figure, "--figure")
+    if args.json:
+        check_output_file(args.json, "--json")
+    for kind in ("cornn", "calnn"):
+        if getattr(args, kind) is not None:
+            OnnxModel(getattr(args, kind), kind)
     return run(args)
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--port", type=int, default=0, help="HTTP port (default: OS-chosen)")
+    parser.add_argument("--port", type=int_option(0, 65535), default=0,
+                        help="HTTP port (default: OS-chosen)")
     parser.add_argument("--transport", choices=("rtspt", "rtsp"), default="rtspt",
                         help="RTP over the RTSP TCP connection (rtspt) or over UDP (rtsp)")
     parser.add_argument("--neon", action="store_true", help="announce Neon hardware")
-    parser.add_argument("--gaze-hz", type=float, default=200.0)
-    parser.add_argument("--world-fps", type=float, default=30.0)
-    parser.add_argument("--seed", type=int, default=0, help="seeds gaze noise and blinks")
-    parser.add_argument("--blink-rate", type=float, default=0.25,
+    parser.add_argument("--gaze-hz", type=finite_option(1.0, 2000.0), default=200.0)
+    parser.add_argument("--world-fps", type=finite_option(1.0, 240.0), default=30.0)
+    parser.add_argument("--seed", type=int_option(0, 2**32 - 1), default=0,
+                        help="seeds gaze noise and blinks")
+    parser.add_argument("--blink-rate", type=finite_option(0.0, 10.0), default=0.25,
                         help="blinks per second (worn = 0 while blinking); 0 disables")
     parser.add_argument("--discovery", action="store_true",
                         help="also announce the device over zeroconf (mDNS)")

@@ -21,10 +21,13 @@ Examples
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
+import math
 import os
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -34,7 +37,7 @@ import numpy as np
 from .errors import FormatError, GazeCorrError
 
 __all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
-           "json_default", "read_json"]
+           "json_default", "json_finite", "read_json", "file_sha256", "write_tied", "atomic_folder"]
 
 _MODES = ("w", "wt", "wb")
 
@@ -140,12 +143,34 @@ def json_default(o: Any) -> Any:
     raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
 
 
+def json_finite(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, ±inf; NumPy's too) replaced by None.
+
+    JSON has no NaN: Python's ``json`` would write the literal ``NaN``, which other readers
+    (browsers, ``jq``, strict parsers) refuse. A value that could not be computed is
+    written as ``null`` instead.
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_finite(obj.tolist())
+    if isinstance(obj, np.floating):
+        return json_finite(float(obj))
+    return obj
+
+
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2,
                       chmod: int | None = None, **json_kwargs: Any) -> None:
     """Write ``obj`` as JSON (UTF-8, ending in a newline) to ``path`` atomically.
 
     The one JSON writer of the project: NumPy arrays and scalars and paths are written as
     lists, numbers and strings (:func:`json_default`) unless ``default=`` says otherwise.
+    The file is always valid JSON: NaN and ±inf are written as ``null``
+    (:func:`json_finite`), never as the literal ``NaN`` that strict readers refuse.
 
     Parameters
     ----------
@@ -161,9 +186,87 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | N
         ``obj`` is not serialisable; raised before anything is written.
     """
     json_kwargs.setdefault("default", json_default)
+    json_kwargs["allow_nan"] = False
     # Serialise first: a TypeError then never even creates the temp file.
-    text = json.dumps(obj, indent=indent, **json_kwargs) + "\n"
+    text = json.dumps(json_finite(obj), indent=indent, **json_kwargs) + "\n"
     atomic_write_text(path, text, chmod=chmod)
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a file's bytes: how a summary names the partner files it belongs to."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_tied(summary_path: str | os.PathLike[str] | None, summary: dict,
+               write_partners: Callable[[], Iterable[str | os.PathLike[str]]],
+               key: str = "files") -> dict:
+    """Write partner files, then a JSON summary that names each by its SHA-256.
+
+    An output made of a summary and its partners (a corrected CSV and its JSON; a report
+    and its figures) is tied together this way: the old summary is removed *first*, the
+    partners are written (each atomically) by ``write_partners`` (which returns their
+    paths), and the summary is written last with ``{key: {path: sha256}}``. A run killed
+    part-way therefore leaves new partners without a summary — never a new CSV beside an
+    old summary that describes other data — and a summary's hashes say whether the files
+    beside it are still the ones it describes. With ``summary_path`` None the partners are
+    written alone.
+
+    Returns
+    -------
+    dict
+        The summary as written (``summary`` plus ``key``).
+    """
+    if summary_path is not None:
+        Path(summary_path).unlink(missing_ok=True)   # a stale summary must not outlive its data
+    written = [Path(p) for p in write_partners()]
+    out = {**summary, key: {str(p): file_sha256(p) for p in written}}
+    if summary_path is not None:
+        atomic_write_json(summary_path, out)
+    return out
+
+
+@contextmanager
+def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Build a folder under a temporary name beside ``path``; on a clean exit it becomes
+    ``path`` in one rename (an old ``path`` is replaced, its files with it).
+
+    For outputs made of several files that only mean something together (a simulated
+    Cloud export: video, CSVs, JSON): a kill part-way leaves a hidden
+    ``.<name>.<random>.partial`` folder, never a ``path`` that looks complete. If the
+    block raises, the temporary folder is removed and ``path`` is left as it was.
+
+    Yields
+    ------
+    Path
+        The temporary folder to write into.
+    """
+    import shutil
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(errno.EEXIST, "exists and is not a folder", str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.partial")
+    tmp.mkdir()
+    try:
+        yield tmp
+        old = None
+        if path.exists():
+            # Two renames (no atomic swap of non-empty folders on POSIX): the window
+            # between them has no ``path`` at all, never a mixed one.
+            old = path.with_name(f".{path.name}.{secrets.token_hex(4)}.old")
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_dir(path.parent)
 
 
 def read_json(path: str | os.PathLike[str], *, error: type[GazeCorrError] = FormatError,

@@ -6,6 +6,7 @@ Sources of intrinsics, in the order the plugin prefers them: a unit's own Pupil 
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy.typing as npt
 
 from .atomic import read_json
 from .errors import FormatError
+from .validate import LIMITS, check_number
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -65,10 +67,28 @@ class CameraModel:
             raise ValueError(f"dist_coefs must have 4, 5, 8, 12 or 14 values, got {d.size}")
         if not (np.all(np.isfinite(k)) and np.all(np.isfinite(d))) or k[0, 0] <= 0 or k[1, 1] <= 0:
             raise ValueError("camera intrinsics must be finite with positive focal lengths")
+        _check_intrinsics(k, d, self.width, self.height)
         object.__setattr__(self, "camera_matrix", k)
         object.__setattr__(self, "dist_coefs", d)
 
     # --- constructors -------------------------------------------------------------------
+    @classmethod
+    def from_file(cls, path: str | Path) -> CameraModel:
+        """A unit's intrinsics from a file: a Neon ``calibration.bin`` (by its name or its
+        size, 803 bytes that are not JSON) or a Pupil Cloud ``scene_camera.json``."""
+        from pupil_labs.neon_recording.calib import Calibration
+
+        p = Path(path)
+        if p.suffix.lower() == ".bin":
+            return cls.from_neon_calibration(p)
+        try:
+            head = p.read_bytes()[:1] if p.stat().st_size == Calibration.dtype.itemsize else b""
+        except OSError:
+            head = b""   # read_json names the problem
+        if head and head not in (b"{", b" ", b"\n", b"\t", b"\r"):
+            return cls.from_neon_calibration(p)
+        return cls.from_scene_camera_json(p)
+
     @classmethod
     def invisible_default(cls) -> CameraModel:
         """The nominal Pupil Invisible scene camera."""
@@ -86,6 +106,9 @@ class CameraModel:
     def from_dict(cls, data: dict, source: str = "dict", size: tuple[int, int] | None = None,
                   where: str = "camera") -> CameraModel:
         """Build from a mapping in scene_camera.json's shape (as stored in ``meta.json``)."""
+        if not isinstance(data, dict):
+            raise FormatError(f"{where}: expected an object with 'camera_matrix' and "
+                              f"'dist_coefs', got {type(data).__name__}")
         try:
             k = np.asarray(data["camera_matrix"], dtype=np.float64)
             d = np.asarray(data["dist_coefs"], dtype=np.float64).ravel()
@@ -95,10 +118,12 @@ class CameraModel:
             ) from exc
         if k.shape != (3, 3):
             raise FormatError(f"{where}: 'camera_matrix' must be 3x3, got shape {k.shape}")
-        if size is None:
-            size = (int(data.get("width", INVISIBLE_SIZE[0])),
-                    int(data.get("height", INVISIBLE_SIZE[1])))
         try:
+            if size is None:
+                size = (int(check_number(data.get("width", INVISIBLE_SIZE[0]), "'width'",
+                                         *LIMITS["image_px"], integer=True)),
+                        int(check_number(data.get("height", INVISIBLE_SIZE[1]), "'height'",
+                                         *LIMITS["image_px"], integer=True)))
             return cls(k, d, size[0], size[1], source=source, serial=data.get("serial_number"))
         except ValueError as exc:
             raise FormatError(f"{where}: {exc}") from exc
@@ -111,13 +136,25 @@ class CameraModel:
         where = "calibration.bin"
         if not isinstance(data, (bytes, bytearray)):
             where = str(data)
-            data = Path(data).read_bytes()
+            try:
+                data = Path(data).read_bytes()
+            except OSError as exc:
+                raise FormatError(f"{where}: cannot be read ({exc.strerror or exc})") from exc
         if len(data) != Calibration.dtype.itemsize:
             raise FormatError(
                 f"{where}: a Neon calibration record has {Calibration.dtype.itemsize} bytes, "
                 f"got {len(data)}")
+        # The record ends in the CRC32 of everything before it (little-endian).
+        stored = int.from_bytes(bytes(data[-4:]), "little")
+        actual = zlib.crc32(bytes(data[:-4])) & 0xFFFFFFFF
+        if stored != actual:
+            raise FormatError(f"{where}: CRC32 mismatch (stored {stored:#010x}, the record "
+                              f"hashes to {actual:#010x}): a corrupt calibration.bin")
         calib = Calibration.from_buffer(bytes(data))
-        return cls.from_realtime_calibration(calib)
+        try:
+            return cls.from_realtime_calibration(calib)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise FormatError(f"{where}: {exc}") from exc
 
     @classmethod
     def from_realtime_calibration(cls, calib) -> CameraModel:
@@ -173,6 +210,25 @@ class CameraModel:
         p = np.asarray(px, dtype=np.float64)
         return (np.isfinite(p).all(axis=-1) & (p[..., 0] >= -margin) & (p[..., 1] >= -margin)
                 & (p[..., 0] <= self.width - 1 + margin) & (p[..., 1] <= self.height - 1 + margin))
+
+
+def _check_intrinsics(k: FloatArray, d: FloatArray, width: int, height: int) -> None:
+    """ValueError unless the intrinsics are physically possible (:data:`~.validate.LIMITS`)."""
+    lo, hi = LIMITS["focal_px"]
+    if not (lo <= k[0, 0] <= hi and lo <= k[1, 1] <= hi):
+        raise ValueError(f"focal lengths ({k[0, 0]:g}, {k[1, 1]:g}) px are outside the "
+                         f"physical range [{lo:g}, {hi:g}]")
+    lo, hi = LIMITS["principal_px"]
+    if not (lo <= k[0, 2] <= hi and lo <= k[1, 2] <= hi) or np.any(np.abs(k[0:2, 1]) > hi) \
+            or np.any(k[2] != (0.0, 0.0, 1.0)) or k[1, 0] != 0.0:
+        raise ValueError("camera_matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with the "
+                         f"principal point within ±{hi:g} px")
+    lo, hi = LIMITS["dist_coef"]
+    if np.any(np.abs(d) > hi):
+        raise ValueError(f"dist_coefs must lie within ±{hi:g}, got {d.tolist()}")
+    lo, hi = LIMITS["image_px"]
+    if not (lo <= width <= hi and lo <= height <= hi):
+        raise ValueError(f"image size {width} x {height} px is outside [{lo:g}, {hi:g}]")
 
 
 def cloud_azimuth_elevation_deg(rays: npt.ArrayLike) -> FloatArray:

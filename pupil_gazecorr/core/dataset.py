@@ -44,6 +44,7 @@ from .atomic import atomic_write_json, atomic_write_text, read_json
 from .camera import CameraModel
 from .errors import FormatError
 from .geometry import intersect_rays_plane, to_angular
+from .validate import LIMITS, check_array
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -68,6 +69,10 @@ GAZE_COLUMNS = ("gaze_x_px", "gaze_y_px")
 
 #: A normal whose length differs from 1 by more than this is malformed.
 NORMAL_TOLERANCE = 1e-3
+_INT64_MAX = str(np.iinfo(np.int64).max)
+#: Physical range of each numeric column (:data:`~.validate.LIMITS`).
+_RANGES = ((GAZE_COLUMNS, "pixel"), (TARGET_COLUMNS + ("screen_u_mm", "screen_v_mm"),
+                                     "position_mm"), (("distance_mm",), "distance_mm"))
 
 
 @dataclass
@@ -196,14 +201,25 @@ def validate_fixations(raw: pd.DataFrame, where: str = FIXATIONS_FILE) -> pd.Dat
     for c in INT_COLUMNS:
         col = raw[c]
         if pd.api.types.is_integer_dtype(col):
-            out[c] = col.to_numpy(np.int64)
+            vals = col.to_numpy(np.int64)
+            ok = vals >= 0
+            if not ok.all():
+                i = int(_bad_rows(ok)[0])
+                raise FormatError(f"{where}: {_row_text(i)}, column '{c}': {vals[i]} is "
+                                  "negative (nanoseconds of the device clock)")
+            out[c] = vals
             continue
         text = col.astype(str).str.strip()
-        ok = text.str.fullmatch(r"[+-]?\d+").to_numpy()
+        # Digits only, and no more than int64 holds (1e30 would overflow): compared as
+        # text, as 19-digit strings sort like their numbers.
+        digits = text.str.lstrip("+").str.lstrip("0").str.rjust(19, "0")
+        ok = (text.str.fullmatch(r"\+?\d+").to_numpy() & (digits.str.len() <= 19).to_numpy()
+              & (digits <= _INT64_MAX).to_numpy())
         if not ok.all():
             i = int(_bad_rows(ok)[0])
             raise FormatError(f"{where}: {_row_text(i)}, column '{c}': "
-                              f"{col.iloc[i]!r} is not an integer (nanoseconds)")
+                              f"{col.iloc[i]!r} is not an integer of nanoseconds (non-negative, "
+                              f"at most {_INT64_MAX})")
         out[c] = text.astype(np.int64).to_numpy()
     for c in FLOAT_COLUMNS:
         col = raw[c]
@@ -225,6 +241,15 @@ def validate_fixations(raw: pd.DataFrame, where: str = FIXATIONS_FILE) -> pd.Dat
     if not ok.all():
         i = int(_bad_rows(ok)[0])
         raise FormatError(f"{where}: {_row_text(i)}, column 'distance_mm': must be positive")
+    for cols, limit in _RANGES:
+        for c in cols:
+            check_array(out[c].to_numpy(), f"column '{c}'", *LIMITS[limit], where=where,
+                        row_text=_row_text)
+    ok = out["target_z_mm"].to_numpy() > 0
+    if not ok.all():
+        i = int(_bad_rows(ok)[0])
+        raise FormatError(f"{where}: {_row_text(i)}, column 'target_z_mm': the target must be "
+                          f"in front of the camera (z > 0), got {out['target_z_mm'].iloc[i]:g}")
     for c in raw.columns:
         if c not in out.columns:
             out[c] = raw[c].to_numpy()
@@ -285,6 +310,9 @@ def read_dataset(path: str | Path) -> Dataset:
         raw = pd.read_csv(io.BytesIO(csv_bytes), dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise FormatError(f"{csv_path}: not a readable CSV file ({exc})") from exc
+    if raw.empty:
+        raise FormatError(f"{csv_path}: no fixations (a header and no rows); a dataset needs "
+                          "at least one fixation")
     fixations = validate_fixations(raw, str(csv_path))
     # After the cell checks: a malformed cell is the more useful message.
     _check_hash(meta, meta_path, csv_path, csv_bytes)

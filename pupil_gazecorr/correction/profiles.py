@@ -19,6 +19,7 @@ from typing import Any
 
 from ..core.atomic import atomic_write_json, read_json
 from ..core.errors import ProfileError
+from ..core.validate import LIMITS
 
 SCHEMA = "gazecorr.profile"
 SCHEMA_VERSION = 1
@@ -86,6 +87,10 @@ class Profile:
             raise ProfileError(f"profile {self.name}: rho_rad must be two numbers") from exc
         if len(rho) != 2 or not all(math.isfinite(v) for v in rho):
             raise ProfileError(f"profile {self.name}: rho_rad must be two finite numbers, got {rho}")
+        lo, hi = LIMITS["rho_rad"]   # a wearer's offset is a few degrees, never 1e30 rad
+        if not all(lo <= v <= hi for v in rho):
+            raise ProfileError(f"profile {self.name}: rho_rad {rho} is outside the physical "
+                               f"range [{lo:g}, {hi:g}] rad (±{math.degrees(hi):.0f}°)")
         self.rho_rad = rho
 
     @property

@@ -25,14 +25,27 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=run)
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Fail on a bad output path before the (long) diagnosis, not after it."""
+    from ..core.validate import check_output_dir, check_output_file
+
+    if args.json:
+        check_output_file(args.json, "--json")
+    if args.figures:
+        check_output_dir(args.figures, "--figures")
+    if getattr(args, "save_model", None):
+        check_output_file(args.save_model, "--save-model")
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..core.atomic import atomic_write_json
+    from ..core.atomic import write_tied
     from ..core.dataset import read_dataset
     from ..core.errors import FormatError
     from ..sim.effects import EFFECTS
     from . import report
     from .search import search
 
+    _check_outputs(args)
     if args.noise:
         return _run_noise(args)
     effects = None
@@ -48,12 +61,12 @@ def run(args: argparse.Namespace) -> int:
                           "at least 20")
     dg = search(ds, effects, progress=sys.stderr.isatty())
     rep = report.to_json(dg, source=str(args.dataset))
-    if args.json:
-        atomic_write_json(args.json, rep)
-    if args.figures:
+    if args.json or args.figures:
         from .figures import write_figures
 
-        write_figures(dg, args.figures)
+        # The report names its figures by hash and is written after them.
+        write_tied(args.json, rep, lambda: write_figures(dg, args.figures) if args.figures
+                   else [], key="figures")
     if args.save_model:
         report.save_model(args.save_model, dg, source=str(args.dataset))
     if not args.quiet:
@@ -62,16 +75,26 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_noise(args: argparse.Namespace) -> int:
-    from ..core.atomic import atomic_write_json
+    from pathlib import Path
+
+    from ..core.atomic import json_finite, write_tied
     from .noise import noise_study, write_noise_figure
 
     rep = noise_study(args.dataset)
-    if args.json:
-        atomic_write_json(args.json, rep)
-    if args.figures:
-        from pathlib import Path
 
-        write_noise_figure(args.dataset, Path(args.figures) / "noise.png")
+    def figures() -> list[Path]:
+        if not args.figures:
+            return []
+        path = Path(args.figures) / "noise.png"
+        write_noise_figure(args.dataset, path)
+        return [path]
+
+    if args.json or args.figures:
+        # Values that could not be computed are written as null (valid JSON), never NaN.
+        write_tied(args.json, rep, figures, key="figures")
+        if args.json and json_finite(rep) != rep:
+            print(f"note: {args.json}: values that could not be computed (too few samples) "
+                  "are written as null")
     if not args.quiet:
         p = rep["precision"]
         g = rep["heldout_gain_nats_per_sample"]

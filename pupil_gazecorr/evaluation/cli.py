@@ -6,7 +6,8 @@ import argparse
 import sys
 from collections.abc import Iterable
 
-from ..core.atomic import atomic_write_json
+from ..core.atomic import write_tied
+from ..core.validate import check_output_dir, check_output_file
 from .harness import evaluate, resolve_datasets
 from .registry import EvalContext, discover_methods, load_method, register_method
 from .report import format_table, write_figures
@@ -25,6 +26,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Outputs first: a bad --json or --figures fails before the evaluation, not after it.
+    if args.json_out:
+        check_output_file(args.json_out, "--json")
+    if args.figures:
+        check_output_dir(args.figures, "--figures")
     notes = discover_methods()
     for spec in args.method:
         name, fn = load_method(spec)
@@ -36,11 +42,14 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(result))
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    if args.json_out:
-        atomic_write_json(args.json_out, result)
-    if args.figures:
-        for p in write_figures(result, args.figures):
-            print(f"figure: {p}")
+    figures: list = []
+    if args.json_out or args.figures:
+        # The JSON names the figures it belongs to by hash, and is written after them.
+        figures = list(write_tied(args.json_out, result, lambda: (
+            write_figures(result, args.figures) if args.figures else []), key="figures")
+            ["figures"])
+    for p in figures:
+        print(f"figure: {p}")
     return 0
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from ..core.atomic import read_json
 from ..core.dataset import write_dataset
 from ..core.errors import FormatError
+from ..core.validate import check_output_dir, int_option
 from .effects import EFFECTS, effects_from_json, parse_effect
 from .protocols import desk_grid, robot_grid, simulate_paper
 
@@ -30,7 +31,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--protocol", choices=("paper", "robot", "desk"), default="paper",
                         help="paper: robot/ and desk/ (default); robot or desk: one dataset")
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=int_option(0, 2**63 - 1), default=0,
+                        help="random seed, a non-negative integer (default 0)")
     parser.add_argument("--effect", action="append", default=[], metavar="NAME=V1[,V2…]",
                         help=f"switch an effect on (repeatable); known: {', '.join(EFFECTS)}")
     parser.add_argument("--model", help="a saved extended model JSON ({'effects': {...}})")
@@ -47,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
             raise FormatError(f"--effect {spec!r}: {exc}") from exc
         effects[name] = vals.tolist()
     progress = not args.no_progress
-    out = Path(args.out)
+    out = check_output_dir(args.out, "--out")
+    for sub in (("robot", "desk") if args.protocol == "paper" else ()):
+        check_output_dir(out / sub, "--out")
     if args.protocol == "paper":
         paths = simulate_paper(out, args.seed, effects or None, progress=progress)
     elif args.protocol == "robot":

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..cloud.format import write_export
-from ..core.atomic import atomic_write_json
+from ..core.atomic import atomic_folder, atomic_write_json
 from ..core.camera import CameraModel, cloud_azimuth_elevation_deg
 from ..core.geometry import rotation_from_rvec
 from .model import DeviceModel, Wearer, simulate_gaze_pixels
@@ -47,6 +47,10 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
     hidden_frames : (first, stop) frame indices rendered without markers (no pose there).
     not_worn_rows : (first, stop) gaze rows marked not worn.
 
+    The export is written into a temporary folder beside ``folder`` and renamed to it
+    once complete (:func:`~pupil_gazecorr.core.atomic.atomic_folder`): an existing
+    ``folder`` is replaced whole, and a kill part-way leaves no partial export.
+
     Returns
     -------
     dict : the truth, also written to ``truth.json``.
@@ -55,7 +59,6 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
     from .render import render_scene
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     device = device or DeviceModel()
     wearer = wearer or Wearer("sim-bias-free", noise_deg=0.05)
     layout = layout or MarkerLayout.default()
@@ -85,6 +88,22 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
             yield render_scene(cam, layout, rvec, tvec, uv[kt], hidden_markers=tuple(
                 layout.ids[i] for i in hidden))
 
+    truth = {"targets_mm": targets.tolist(), "targets_uv_mm": uv.tolist(),
+             "gaze_target_index": k_target.tolist(), "screen_rvec": rvec.tolist(),
+             "screen_tvec": tvec.tolist(), "wearer": wearer.to_dict(), "device": device.to_dict(),
+             "gaze_offset_px": list(map(float, gaze_offset_px)), "hidden_frames": hidden_frames,
+             "not_worn_rows": not_worn_rows, "n_frames": n_frames, "n_gaze": n_gaze}
+    # The whole export is built under a temporary name and renamed into place at the end:
+    # a kill part-way leaves no folder that looks like a complete export.
+    with atomic_folder(folder) as tmp:
+        _write(tmp, cam, frames(), fps, frame_ts, gaze_ts, cloud_px, worn, k_target, azel,
+               start_ns, duration, gaze_offset_px)
+        atomic_write_json(tmp / "truth.json", truth, indent=None)
+    return truth
+
+
+def _write(folder: Path, cam: CameraModel, frames, fps, frame_ts, gaze_ts, cloud_px, worn,
+           k_target, azel, start_ns, duration, gaze_offset_px) -> None:
     write_export(folder, camera=cam, frames=frames(), fps=fps, frame_ts_ns=frame_ts,
                  gaze_ts_ns=gaze_ts, gaze_px=cloud_px, worn=worn, fixation_id=k_target + 1,
                  azimuth_elevation_deg=azel, section_id=SECTION_ID, recording_id=RECORDING_ID,
@@ -94,10 +113,3 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
                      "gaze_offset": list(map(float, gaze_offset_px)),
                      "scene_camera_serial_number": "sim01", "data_format_version": "1.4",
                      "app_version": "simulated"})
-    truth = {"targets_mm": targets.tolist(), "targets_uv_mm": uv.tolist(),
-             "gaze_target_index": k_target.tolist(), "screen_rvec": rvec.tolist(),
-             "screen_tvec": tvec.tolist(), "wearer": wearer.to_dict(), "device": device.to_dict(),
-             "gaze_offset_px": list(map(float, gaze_offset_px)), "hidden_frames": hidden_frames,
-             "not_worn_rows": not_worn_rows, "n_frames": n_frames, "n_gaze": n_gaze}
-    atomic_write_json(folder / "truth.json", truth, indent=None)
-    return truth

@@ -141,6 +141,32 @@ EFFECTS: dict[str, Effect] = {
 }
 
 
+#: Physical bounds (inclusive) of each effect's values, where a command line or a saved
+#: model gives them: far wider than any real unit or wearer, so they only refuse nonsense
+#: (NaN, 1e30, a negative depth).
+VALUE_BOUNDS: dict[str, tuple[tuple[float, float], ...]] = {
+    "eye_position": ((-200.0, 200.0),) * 3,
+    "implicit_depth": ((100.0, 100_000.0),),
+    "angular_gain": ((0.25, 4.0),),
+    "intrinsics": ((-500.0, 500.0), (-500.0, 500.0), (-2.0, 2.0)),
+    "drift": ((-30.0, 30.0),) * 2,
+}
+
+
+def check_effect_values(name: str, values: np.ndarray) -> np.ndarray:
+    """ValueError unless every value of effect ``name`` is finite and within
+    :data:`VALUE_BOUNDS` (naming the parameter)."""
+    eff = EFFECTS[name]
+    for k, (v, (lo, hi)) in enumerate(zip(values.tolist(), VALUE_BOUNDS.get(
+            name, ((-np.inf, np.inf),) * len(eff.params)))):
+        if not np.isfinite(v):
+            raise ValueError(f"effect {name!r}: {eff.params[k]} = {v!r} is not finite")
+        if not lo <= v <= hi:
+            raise ValueError(f"effect {name!r}: {eff.params[k]} = {v!r} is outside the physical "
+                             f"range [{lo:g}, {hi:g}] {eff.units[k]}")
+    return values
+
+
 def parse_effect(spec: str) -> tuple[str, np.ndarray]:
     """``"NAME=V1,V2,…"`` → (name, values); a clear error for an unknown name or count."""
     name, sep, value = spec.partition("=")
@@ -153,7 +179,7 @@ def parse_effect(spec: str) -> tuple[str, np.ndarray]:
         vals = [float(x) for x in value.split(",")]
     except ValueError as exc:
         raise ValueError(f"effect {name!r}: values must be numbers, got {value!r}") from exc
-    return name, EFFECTS[name].values(vals)
+    return name, check_effect_values(name, EFFECTS[name].values(vals))
 
 
 def apply_effects(device: DeviceModel, wearer: Wearer,
@@ -187,7 +213,7 @@ def effects_from_json(effects: object, where: str) -> dict[str, list[float]]:
         if isinstance(vals, dict):   # {"values": [...], ...} as a richer save may hold
             vals = vals.get("values")
         try:
-            out[name] = EFFECTS[name].values(vals).tolist()
+            out[name] = check_effect_values(name, EFFECTS[name].values(vals)).tolist()
         except (TypeError, ValueError) as exc:
             raise FormatError(f"{where}: 'effects.{name}': {exc}") from exc
     return out

@@ -1,0 +1,201 @@
+"""Checks at the boundary: values read from files and options, and paths about to be written.
+
+Every value that enters the package from outside — a cell, a JSON field, a command-line
+option — is checked here for type, finiteness and physical range, and a failure is one
+:class:`~.errors.FormatError` (a ``ValueError`` too) whose message names the file, row and
+column, or the option. Output paths are checked *before* the work starts, so a long run
+never fails at its end because ``--out`` lies below a regular file.
+
+The physical ranges are generous bounds of what a real device, screen or wearer can give
+(:data:`LIMITS`): they reject 1e30 and −5 mm, never a measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .errors import FormatError
+
+__all__ = ["LIMITS", "check_number", "check_numbers", "check_array", "finite_option",
+           "int_option", "check_output_file", "check_output_dir"]
+
+#: Physical bounds (inclusive) of the quantities the package reads.
+LIMITS: dict[str, tuple[float, float]] = {
+    # A screen or target from 1 mm to 100 m from the camera, and as far sideways.
+    "distance_mm": (1.0, 100_000.0),
+    "position_mm": (-100_000.0, 100_000.0),
+    # Gaze in the scene image: a few images' width outside it is already nonsense.
+    "pixel": (-20_000.0, 20_000.0),
+    # A wearer's offset ρ or the app's gaze offset: at most ±0.5 rad (≈ 29°) ...
+    "rho_rad": (-0.5, 0.5),
+    # ... and ±2000 px (an offset past the image's width).
+    "gaze_offset_px": (-2000.0, 2000.0),
+    # Nanoseconds since 1970, up to the year 2262 (int64).
+    "timestamp_ns": (0.0, float(np.iinfo(np.int64).max)),
+    # Camera intrinsics: focal length and principal point in px, distortion coefficients.
+    "focal_px": (1.0, 100_000.0),
+    "principal_px": (-100_000.0, 100_000.0),
+    "dist_coef": (-10_000.0, 10_000.0),
+    "image_px": (1.0, 100_000.0),
+    # Cloud's azimuth/elevation columns.
+    "angle_deg": (-180.0, 180.0),
+}
+
+
+def _where(where: str, what: str) -> str:
+    return f"{where}: {what}" if where else what
+
+
+def check_number(value: Any, what: str, lo: float | None = None, hi: float | None = None, *,
+                 where: str = "", integer: bool = False) -> float:
+    """``value`` as a float (or int) that is finite and in ``[lo, hi]``; else FormatError.
+
+    Parameters
+    ----------
+    value : the value read (a JSON number, a cell's text, an option).
+    what : its name in the message (``"'rho_rad'"``, ``"--seed"``, ``"column 'x'"``).
+    lo, hi : inclusive bounds (None: unbounded).
+    where : the file (and row) it came from, put before ``what``.
+    integer : require an integer (a JSON ``true`` is never one).
+    """
+    if isinstance(value, bool) or value is None:
+        raise FormatError(_where(where, f"{what} must be a number, got {value!r}"))
+    try:
+        num: float = int(value) if integer and not isinstance(value, float) else float(value)
+    except (TypeError, ValueError, OverflowError):
+        kind = "an integer" if integer else "a number"
+        raise FormatError(_where(where, f"{what} must be {kind}, got {value!r}")) from None
+    if not math.isfinite(num):
+        raise FormatError(_where(where, f"{what} must be finite, got {value!r}"))
+    if integer and num != int(num):
+        raise FormatError(_where(where, f"{what} must be an integer, got {value!r}"))
+    if (lo is not None and num < lo) or (hi is not None and num > hi):
+        raise FormatError(_where(where, f"{what} is {value!r}, outside the physical range "
+                                        f"[{_fmt(lo)}, {_fmt(hi)}]"))
+    return num
+
+
+def check_numbers(values: Any, what: str, n: int, lo: float | None = None,
+                  hi: float | None = None, *, where: str = "") -> tuple[float, ...]:
+    """``n`` finite numbers in ``[lo, hi]`` (a JSON list, a tuple); else FormatError."""
+    if isinstance(values, (str, bytes, dict)) or not hasattr(values, "__len__"):
+        raise FormatError(_where(where, f"{what} must be {n} numbers, got {values!r}"))
+    if len(values) != n:
+        raise FormatError(_where(where, f"{what} must be {n} numbers, got {len(values)}"))
+    return tuple(check_number(v, f"{what}[{i}]", lo, hi, where=where)
+                 for i, v in enumerate(values))
+
+
+def check_array(values: npt.ArrayLike, what: str, lo: float | None = None,
+                hi: float | None = None, *, where: str = "",
+                row_text: Callable[[int], str] | None = None) -> npt.NDArray[np.float64]:
+    """A float array whose every element is finite and in ``[lo, hi]``; else FormatError
+    naming the first bad element (its row through ``row_text`` when given)."""
+    a = np.asarray(values, dtype=np.float64)
+    ok = np.isfinite(a)
+    if lo is not None:
+        ok &= a >= lo
+    if hi is not None:
+        ok &= a <= hi
+    if not ok.all():
+        flat = int(np.flatnonzero(~ok.ravel())[0])
+        idx = np.unravel_index(flat, a.shape) if a.ndim else ()
+        v = a.ravel()[flat]
+        at = (row_text(int(idx[0])) + ", " if row_text is not None and a.ndim
+              else (f"[{', '.join(map(str, idx))}] " if a.ndim else ""))
+        problem = "is not finite" if not math.isfinite(v) else \
+            f"is {v:g}, outside the physical range [{_fmt(lo)}, {_fmt(hi)}]"
+        raise FormatError(_where(where, f"{at}{what}: {problem}"))
+    return a
+
+
+def _fmt(v: float | None) -> str:
+    return "−∞" if v is None else f"{v:g}"
+
+
+# --- options -------------------------------------------------------------------------------
+def finite_option(lo: float | None = None, hi: float | None = None, *,
+                  lo_open: bool = False) -> Callable[[str], float]:
+    """An argparse ``type=``: a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``);
+    a bad value is argparse's one-line usage error naming the option."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if lo_open else '≥'} {lo:g}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{text!r} must be ≤ {hi:g}")
+        return v
+
+    parse.__name__ = "number"   # argparse names the type in its message
+    return parse
+
+
+def int_option(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type=``: an integer in ``[lo, hi]``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(
+                f"{text!r} must be in [{'' if lo is None else lo}, {'' if hi is None else hi}]")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+# --- outputs -------------------------------------------------------------------------------
+def _check_parents(p: Path, what: str) -> None:
+    # The nearest existing ancestor must be a writable folder: anything else (a regular
+    # file somewhere above, a read-only folder) fails now, not after the work.
+    anc = p.parent
+    while not anc.exists():
+        if anc.is_symlink():   # a dangling link: mkdir would fail on it
+            raise FormatError(f"{what} {p}: {anc} is a broken symbolic link")
+        anc = anc.parent
+    if not anc.is_dir():
+        raise FormatError(f"{what} {p}: {anc} is not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise FormatError(f"{what} {p}: folder {anc} is not writable")
+
+
+def check_output_file(path: str | os.PathLike[str], what: str = "output") -> Path:
+    """Fail now (FormatError naming ``what``) if ``path`` cannot become a file: it is a
+    folder, or something above it is not a writable folder. Creates nothing."""
+    p = Path(path)
+    if p.is_dir():
+        raise FormatError(f"{what} {p}: is a folder, expected a file name")
+    if p.exists() and not os.access(p, os.W_OK) and not os.access(p.parent, os.W_OK):
+        raise FormatError(f"{what} {p}: not writable")
+    _check_parents(p, what)
+    return p
+
+
+def check_output_dir(path: str | os.PathLike[str], what: str = "output folder") -> Path:
+    """Fail now if ``path`` cannot be (or become) a writable folder. Creates nothing."""
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise FormatError(f"{what} {p}: exists and is not a folder")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise FormatError(f"{what} {p}: folder is not writable")
+        return p
+    _check_parents(p, what)
+    return p
