@@ -8,6 +8,7 @@ from collections.abc import Iterable
 
 from ..core.atomic import write_tied
 from ..core.validate import check_output_dir, check_output_file
+from ..sim.truth import check_truth
 from .harness import evaluate, resolve_datasets
 from .registry import EvalContext, discover_methods, load_method, register_method
 from .report import format_table, write_figures
@@ -36,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
         name, fn = load_method(spec)
         register_method(name, fn)
     test, train, truth = resolve_datasets(args.dir, args.train)
+    if truth is not None:   # the oracle inverts it: a corrupt truth is bad input, not a bug
+        check_truth(truth, str(test.path / "truth.json") if test.path else "truth.json")
     names = [m.strip() for m in args.methods.split(",")] if args.methods else None
     result = evaluate(test, names, EvalContext(train, truth), progress=not args.no_progress)
     result["notes"] = notes

@@ -216,7 +216,8 @@ class MarkerLayout:
                 raise FormatError(f"{where}: key 'ids': expected 4 integer marker IDs "
                                   f"(top-left, top-right, bottom-right, bottom-left), got {ids!r}")
             kwargs["ids"] = tuple(ids)
-        if "corner_roles" in data and list(data["corner_roles"]) != list(CORNER_ROLES):
+        roles = data.get("corner_roles", list(CORNER_ROLES))
+        if not isinstance(roles, (list, tuple)) or list(roles) != list(CORNER_ROLES):
             raise FormatError(f"{where}: key 'corner_roles': must be {list(CORNER_ROLES)}")
         try:
             return cls(**kwargs)

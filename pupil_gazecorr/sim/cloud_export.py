@@ -104,7 +104,7 @@ def write_simulated_export(folder: str | Path, *, rvec: npt.ArrayLike, tvec: npt
 
 def _write(folder: Path, cam: CameraModel, frames, fps, frame_ts, gaze_ts, cloud_px, worn,
            k_target, azel, start_ns, duration, gaze_offset_px) -> None:
-    write_export(folder, camera=cam, frames=frames(), fps=fps, frame_ts_ns=frame_ts,
+    write_export(folder, camera=cam, frames=frames, fps=fps, frame_ts_ns=frame_ts,
                  gaze_ts_ns=gaze_ts, gaze_px=cloud_px, worn=worn, fixation_id=k_target + 1,
                  azimuth_elevation_deg=azel, section_id=SECTION_ID, recording_id=RECORDING_ID,
                  serial_number="sim01", info={

@@ -82,17 +82,15 @@ def small_paper(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def small_export(tmp_path_factory) -> Path:
-    """The first 600 gaze rows (and their frames) of the real Invisible export in ../shared,
-    without video (corrected against a fallback plane)."""
+    """The real Invisible export in ../shared (gaze, frames' times, fixations, camera,
+    info), without its video: corrected against a fallback plane."""
     if not SHARED_EXPORT.is_dir():
         pytest.skip(f"real export not found at {SHARED_EXPORT}")
     out = tmp_path_factory.mktemp("small-export") / "export"
     out.mkdir()
-    for name in ("info.json", "scene_camera.json"):
+    for name in ("info.json", "scene_camera.json", "gaze.csv", "world_timestamps.csv",
+                 "fixations.csv"):
         shutil.copy(SHARED_EXPORT / name, out / name)
-    for name, n in (("gaze.csv", 600), ("world_timestamps.csv", 100), ("fixations.csv", 6)):
-        lines = (SHARED_EXPORT / name).read_text().splitlines(keepends=True)
-        (out / name).write_text("".join(lines[:n + 1]))
     return out
 
 

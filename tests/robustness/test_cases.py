@@ -83,6 +83,31 @@ def test_binary_json_of_a_dataset_is_one_line(fuzz, small_paper, tmp_path, name)
     _error_line(fuzz, ["evaluate", str(bad), "--no-progress"], name, "not UTF-8")
 
 
+# Found by the fuzz suite.
+def test_a_corrupt_truth_json_is_one_line_not_a_crash_in_the_oracle(fuzz, small_paper, tmp_path):
+    paper = _copy(small_paper, tmp_path / "paper")
+    truth = json.loads((paper / "desk" / "truth.json").read_text())
+    truth["wearers"] = 1e30
+    (paper / "desk" / "truth.json").write_text(json.dumps(truth))
+    _error_line(fuzz, ["evaluate", str(paper), "--no-progress"], "truth.json", "'wearers'")
+    truth["wearers"] = {w: {**e, "wearer": {**e["wearer"], "gain": 1e30}}
+                        for w, e in json.loads((small_paper / "desk" / "truth.json")
+                                               .read_text())["wearers"].items()}
+    (paper / "desk" / "truth.json").write_text(json.dumps(truth))
+    _error_line(fuzz, ["evaluate", str(paper), "--no-progress"], "gain", "physical range")
+
+
+def test_a_layout_with_corner_roles_of_the_wrong_type_is_one_line(fuzz, small_export, tmp_path):
+    from pupil_gazecorr.screen.layout import MarkerLayout
+
+    doc = MarkerLayout.default().to_dict()
+    doc["corner_roles"] = 1e30
+    (tmp_path / "layout.json").write_text(json.dumps(doc))
+    _error_line(fuzz, ["correct-recording", str(small_export), "--out", str(tmp_path / "o"),
+                       "--fallback-distance-mm", "600", "--layout", str(tmp_path / "layout.json"),
+                       "--no-progress"], "corner_roles")
+
+
 # --- outputs -------------------------------------------------------------------------------
 def test_outputs_below_a_regular_file_fail_before_the_work(fuzz, small_paper, small_export,
                                                            tmp_path):
