@@ -140,6 +140,9 @@ def load_config(name_or_path: str | Path, **overrides) -> TrainConfig:
     data = _read(p)
     seen = {p.resolve()}
     while "base" in data:
+        if not isinstance(data["base"], str) or not data["base"]:
+            raise FormatError(f"{p}: 'base' must name a preset or a .json file, "
+                              f"got {data['base']!r}")
         bp = Path(data["base"])
         bp = bp if bp.suffix else PRESETS / f"{bp}.json"
         bp = bp if bp.is_absolute() else (p.parent / bp if not bp.is_file() else bp)

@@ -216,6 +216,21 @@ def test_a_binary_training_preset_is_one_line(tmp_path, capsys):
     assert rc == 2 and "not UTF-8" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("change,needle", [({"lr": float("nan")}, "'lr'"),
+                                           ({"epochs": 1e30}, "'epochs'"),
+                                           ({"epochs": 2.5}, "'epochs'"),
+                                           ({"name": 5}, "'name'"),
+                                           ({"max_minutes": -1}, "'max_minutes'"),
+                                           ({"base": 1e30}, "'base'")])
+def test_a_training_preset_with_absurd_values_is_refused(tmp_path, change, needle):
+    from training.config import load_config
+
+    p = tmp_path / "preset.json"
+    p.write_text(json.dumps({"base": "cpu", "name": "t", **change}))
+    with pytest.raises(FormatError, match=needle):
+        load_config(p)
+
+
 @pytest.mark.parametrize("offset", [[1e30, 0.0], [0.0, float("nan")]])
 def test_an_export_gaze_offset_of_1e30_is_refused(fuzz, small_export, tmp_path, offset):
     exp = _copy(small_export, tmp_path / "exp")

@@ -22,14 +22,17 @@ from pupil_gazecorr.cli import main
 PROFILE = pytest.mark.parametrize("profile", ["quick", pytest.param("long", marks=pytest.mark.slow)])
 
 
-def _fuzz(fuzz, profile: str, strategy, body, long_examples: int | None = None) -> None:
+def _fuzz(fuzz, profile: str, strategy, body, long_examples: int | None = None,
+          quick_examples: int | None = None) -> None:
     """Run ``body(example)`` for every example hypothesis draws from ``strategy``
-    (``long_examples`` caps the long profile for commands that take seconds per run)."""
+    (``long_examples`` caps the long profile for commands that take seconds per run;
+    ``quick_examples`` raises the quick one where an example costs milliseconds)."""
     from hypothesis import settings
 
     chosen = fuzz.PROFILES[profile]
-    if profile == "long" and long_examples is not None:
-        chosen = settings(chosen, max_examples=long_examples)
+    n = long_examples if profile == "long" else quick_examples
+    if n is not None:
+        chosen = settings(chosen, max_examples=n)
     chosen(given(strategy)(body))()
 
 
@@ -267,7 +270,8 @@ def test_camera_files(fuzz, small_export, profile):
                 return
             assert cam.camera_matrix[0, 0] > 0
 
-    _fuzz(fuzz, profile, corrupted(fuzz, root, names), body)
+    _fuzz(fuzz, profile, corrupted(fuzz, root, names), body, quick_examples=30,
+          long_examples=500)
 
 
 @PROFILE
@@ -303,4 +307,52 @@ def test_wizard_screen_requests(fuzz, tmp_path_factory, profile):
         assert status in (200, 400), status
         assert (cfg / "screens.json").exists() == (status == 200)
 
-    _fuzz(fuzz, profile, bodies, body)
+    _fuzz(fuzz, profile, bodies, body, quick_examples=15)
+
+
+# --- every numeric option, at the parser ---------------------------------------------------------
+NUMERIC_OPTIONS = [
+    ("gazecorr", "simulate", ["--out", "x"], "--seed"),
+    ("gazecorr", "correct-recording", ["export"], "--fallback-distance-mm"),
+    ("gazecorr", "correct-recording", ["export"], "--max-age-s"),
+    ("gazecorr", "demo", [], "--seconds"),
+    ("gazecorr", "demo", [], "--seed"),
+    ("gazecorr", "sim-device", [], "--port"),
+    ("gazecorr", "sim-device", [], "--gaze-hz"),
+    ("gazecorr", "sim-device", [], "--world-fps"),
+    ("gazecorr", "sim-device", [], "--seed"),
+    ("gazecorr", "sim-device", [], "--blink-rate"),
+    ("gazecorr-train", "train", ["ds", "--out", "o"], "--epochs"),
+    ("gazecorr-train", "train", ["ds", "--out", "o"], "--max-minutes"),
+    ("gazecorr-train", "train", ["ds", "--out", "o"], "--seed"),
+]
+
+
+@PROFILE
+def test_numeric_options_parse_to_finite_values_or_one_line(fuzz, profile):
+    """Every numeric option (also of ``sim-device``, which would run until Ctrl-C): a finite
+    value in its range, or argparse's error as one line with exit 2."""
+    import contextlib
+    import io
+    import math
+
+    from pupil_gazecorr.cli import _one_line_errors, build_parser
+    from training.cli import build_parser as train_parser
+
+    def body(ex):
+        (prog, command, rest, option), value = ex
+        parser = build_parser([command]) if prog == "gazecorr" else train_parser()
+        _one_line_errors(parser)
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            try:
+                args = parser.parse_args([command, *rest, f"{option}={value}"])
+            except SystemExit as exc:
+                assert exc.code == 2
+                assert len(err.getvalue().strip().splitlines()) == 1, err.getvalue()
+                return
+        got = getattr(args, option.lstrip("-").replace("-", "_"))
+        assert isinstance(got, (int, float)) and math.isfinite(got) and got >= 0
+
+    _fuzz(fuzz, profile, st.tuples(st.sampled_from(NUMERIC_OPTIONS), fuzz.option_values), body,
+          quick_examples=60, long_examples=600)
