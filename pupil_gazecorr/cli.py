@@ -60,10 +60,12 @@ def _one_line_errors(parser: argparse.ArgumentParser) -> None:
                 _one_line_errors(sub)
 
 
-#: Exceptions that are bad input or a bad environment, not a bug: one line and status 2.
-#: A ``FormatError`` is also a ``ValueError``; a bare ``ValueError`` from deep inside is
-#: a bug (its input should have been checked where it entered) and shows its traceback.
 def _expected() -> tuple[type[BaseException], ...]:
+    """The exceptions that are bad input or a bad environment, not a bug.
+
+    A ``FormatError`` is also a ``ValueError``; a bare ``ValueError`` from deep inside is a
+    bug (its input should have been checked where it entered) and shows its traceback.
+    """
     from .core.errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
 
     return (GazeCorrError, OSError, UnicodeError)

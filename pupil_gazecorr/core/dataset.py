@@ -269,6 +269,23 @@ def _check_hash(doc: dict, doc_path: Path, csv_path: Path, csv_bytes: bytes) -> 
                           "dataset with write_dataset")
 
 
+def _check_meta(meta: dict, where: Path) -> None:
+    """FormatError unless ``meta.json``'s labels have the types their readers expect:
+    ``provenance`` an object (its ``source`` text), ``device`` text, ``protocol`` text or
+    an object."""
+    prov = meta.get("provenance", {})
+    if not isinstance(prov, dict):
+        raise FormatError(f"{where}: 'provenance' must be an object (with 'source'), "
+                          f"got {prov!r}")
+    if not isinstance(prov.get("source", ""), str):
+        raise FormatError(f"{where}: 'provenance.source' must be text, got {prov['source']!r}")
+    if "device" in meta and not isinstance(meta["device"], str):
+        raise FormatError(f"{where}: 'device' must be text, got {meta['device']!r}")
+    if "protocol" in meta and not isinstance(meta["protocol"], (str, dict)):
+        raise FormatError(f"{where}: 'protocol' must be text or an object (the collector's), "
+                          f"got {meta['protocol']!r}")
+
+
 def _read_csv_bytes(path: Path) -> bytes:
     try:
         return path.read_bytes()
@@ -305,6 +322,7 @@ def read_dataset(path: str | Path) -> Dataset:
         raise FormatError(f"{meta_path}: missing key 'camera' (the nominal intrinsics, "
                           "in scene_camera.json's shape)")
     CameraModel.from_dict(meta["camera"], where=f"{meta_path}: 'camera'")
+    _check_meta(meta, meta_path)
     csv_bytes = _read_csv_bytes(csv_path)
     try:
         raw = pd.read_csv(io.BytesIO(csv_bytes), dtype=str, keep_default_na=False)

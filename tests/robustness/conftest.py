@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SHARED_EXPORT = ROOT.parent / "shared" / "data" / "pupil-invisible-export"
 
 PROFILES = {
-    "quick": settings(max_examples=6, deadline=None, database=None, derandomize=True,
+    "quick": settings(max_examples=10, deadline=None, database=None, derandomize=True,
                       suppress_health_check=list(HealthCheck)),
     "long": settings(max_examples=120, deadline=None, database=None,
                      suppress_health_check=list(HealthCheck)),

@@ -97,6 +97,16 @@ def test_a_corrupt_truth_json_is_one_line_not_a_crash_in_the_oracle(fuzz, small_
     _error_line(fuzz, ["evaluate", str(paper), "--no-progress"], "gain", "physical range")
 
 
+@pytest.mark.parametrize("key,value", [("provenance", 1e30), ("provenance", {"source": 5}),
+                                       ("protocol", ["x"])])
+def test_meta_labels_of_the_wrong_type_are_one_line(fuzz, small_paper, tmp_path, key, value):
+    bad = _copy(small_paper / "robot", tmp_path / "robot")
+    meta = json.loads((bad / "meta.json").read_text())
+    meta[key] = value
+    (bad / "meta.json").write_text(json.dumps(meta))
+    _error_line(fuzz, ["diagnose", str(bad), "--quiet"], "meta.json", key)
+
+
 def test_a_layout_with_corner_roles_of_the_wrong_type_is_one_line(fuzz, small_export, tmp_path):
     from pupil_gazecorr.screen.layout import MarkerLayout
 
