@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import threading
@@ -23,6 +24,7 @@ from pathlib import Path
 
 from pupil_gazecorr.core.atomic import atomic_write_json
 from pupil_gazecorr.core.errors import GazeCorrError
+from pupil_gazecorr.core.validate import finite_option
 
 from .fixations import StabilityCriteria
 from .plan import (
@@ -41,7 +43,12 @@ SIM_GAIN = 0.96
 
 
 def _floats(text: str, n: int | None = None) -> tuple[float, ...]:
-    vals = tuple(float(x) for x in text.replace("x", ",").split(",") if x.strip())
+    try:
+        vals = tuple(float(x) for x in text.replace("x", ",").split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
     if n is not None and len(vals) != n:
         raise argparse.ArgumentTypeError(f"expected {n} numbers, got {text!r}")
     return vals
@@ -58,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     dev.add_argument("--port", type=int, default=8080, help="Companion HTTP port (default 8080)")
     dev.add_argument("--discover-s", type=float, default=10.0, help="discovery time (s)")
     dev.add_argument("--scene-camera", type=Path, metavar="PATH",
-                     help="the unit's scene_camera.json (e.g. from a Pupil Cloud export of it); "
+                     help="the unit's scene_camera.json (e.g. from a Pupil Cloud export of it) "
+                          "or a Neon calibration.bin; "
                           "default: Neon's own calibration, else the Invisible defaults. Use "
                           "the intrinsics the plugin and correct-recording will use: rho is "
                           "measured through them (the profile records which)")
@@ -68,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--sim-eye-offset-mm", type=lambda s: _floats(s, 3), default=SIM_EYE_OFFSET_MM,
                      metavar="DX,DY,DZ", help="simulated wearer's eye, mm from the device's "
                      "nominal eye (default %(default)s: not the nominal wearer)")
-    sim.add_argument("--sim-gain", type=float, default=SIM_GAIN,
+    sim.add_argument("--sim-gain", type=finite_option(0.5, 2.0), default=SIM_GAIN,
                      help="simulated wearer's angular gain (default %(default)s)")
     sim.add_argument("--sim-noise", type=float, default=0.2, help="per-sample noise RMS, degrees")
     sim.add_argument("--sim-seed", type=int, default=0)
@@ -177,7 +185,8 @@ def load_scene_camera(args) -> None:
     from pupil_gazecorr.core.camera import CameraModel
 
     if isinstance(getattr(args, "scene_camera", None), (str, Path)):
-        args.scene_camera = CameraModel.from_scene_camera_json(Path(args.scene_camera).resolve())
+        # A scene_camera.json, or a Neon calibration.bin (its source is then neon:<serial>).
+        args.scene_camera = CameraModel.from_file(Path(args.scene_camera).resolve())
 
 
 def pick_camera(args, device):

@@ -8,17 +8,19 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..core.validate import finite_option
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options only accuracy tables use."""
     g = parser.add_argument_group("accuracy tables (DATASET is a .csv/.tsv file)")
     g.add_argument("--device", help="only this device's rows; names the device of a "
                                     "glassesValidator table (invisible|neon)")
-    g.add_argument("--distance-mm", type=float,
+    g.add_argument("--distance-mm", type=finite_option(50.0, 100_000.0),
                    help="glassesValidator table without plane_distance: the viewing distance")
     g.add_argument("--gv-type", help="glassesValidator table: the gaze data type "
                                      "(default pose_vidpos_ray)")
-    g.add_argument("--far-mm", type=float, default=280.0,
+    g.add_argument("--far-mm", type=finite_option(0.0, 100_000.0), default=280.0,
                    help="report held-out error separately beyond this distance (default 280)")
 
 

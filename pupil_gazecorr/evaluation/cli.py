@@ -6,7 +6,9 @@ import argparse
 import sys
 from collections.abc import Iterable
 
-from ..core.atomic import atomic_write_json
+from ..core.atomic import write_tied
+from ..core.validate import check_output_dir, check_output_file
+from ..sim.truth import check_truth
 from .harness import evaluate, resolve_datasets
 from .registry import EvalContext, discover_methods, load_method, register_method
 from .report import format_table, write_figures
@@ -25,22 +27,32 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Outputs first: a bad --json or --figures fails before the evaluation, not after it.
+    if args.json_out:
+        check_output_file(args.json_out, "--json")
+    if args.figures:
+        check_output_dir(args.figures, "--figures")
     notes = discover_methods()
     for spec in args.method:
         name, fn = load_method(spec)
         register_method(name, fn)
     test, train, truth = resolve_datasets(args.dir, args.train)
+    if truth is not None:   # the oracle inverts it: a corrupt truth is bad input, not a bug
+        check_truth(truth, str(test.path / "truth.json") if test.path else "truth.json")
     names = [m.strip() for m in args.methods.split(",")] if args.methods else None
     result = evaluate(test, names, EvalContext(train, truth), progress=not args.no_progress)
     result["notes"] = notes
     print(format_table(result))
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    if args.json_out:
-        atomic_write_json(args.json_out, result)
-    if args.figures:
-        for p in write_figures(result, args.figures):
-            print(f"figure: {p}")
+    figures: list = []
+    if args.json_out or args.figures:
+        # The JSON names the figures it belongs to by hash, and is written after them.
+        figures = list(write_tied(args.json_out, result, lambda: (
+            write_figures(result, args.figures) if args.figures else []), key="figures")
+            ["figures"])
+    for p in figures:
+        print(f"figure: {p}")
     return 0
 
 
