@@ -48,7 +48,8 @@ class FixationData:
     measured : (N, 2) measured θ, φ from the camera (rad), nominal intrinsics.
     camera : the nominal camera.
     covariates : name → (N,) or (N, k) array (distance, eccentricity, screen position, tilt,
-        time, previous target, direction per wearer).
+        time, previous target, direction per wearer; ``session`` when a wearer has several).
+    session_idx : (N,) int, index of the (wearer, session) pair (None: one per wearer).
     """
 
     wearer_idx: npt.NDArray[np.int64]
@@ -58,6 +59,7 @@ class FixationData:
     measured: FloatArray
     camera: CameraModel
     covariates: dict[str, FloatArray]
+    session_idx: npt.NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return int(self.wearer_idx.shape[0])
@@ -85,13 +87,21 @@ class FixationData:
             # each wearer's own smooth error over the visual field (quadratic in direction)
             "direction_per_wearer": np.column_stack([codes, np.degrees(tgt_ang) / 30.0]),
         }
-        return cls(codes, wearers, targets, t_s, measured, cam, cov)
+        # A session is (wearer, session id): ids may repeat between wearers, and each
+        # session's clock may restart (timestamps_s counts from each session's start).
+        sess, _ = _codes((fx["wearer"].astype(str) + "\x00" + fx["session"].astype(str))
+                         .to_numpy())
+        if len(np.unique(sess)) > len(wearers):
+            # a change of the wearer's offset between sessions (glasses put on again)
+            cov["session"] = np.column_stack([codes, sess]).astype(np.float64)
+        return cls(codes, wearers, targets, t_s, measured, cam, cov, sess)
 
     def subset(self, rows: npt.ArrayLike) -> FixationData:
         r = np.asarray(rows)
         return FixationData(self.wearer_idx[r], self.wearers, self.targets_mm[r], self.t_s[r],
                             self.measured[r], self.camera, {k: v[r] for k, v in
-                                                            self.covariates.items()})
+                                                            self.covariates.items()},
+                            None if self.session_idx is None else self.session_idx[r])
 
 
 def _codes(values: np.ndarray) -> tuple[npt.NDArray[np.int64], tuple[str, ...]]:
@@ -121,8 +131,9 @@ class FitResult(NamedTuple):
 
     Attributes
     ----------
-    effect : effect name, or None for the base model.
-    values : (k,) fitted effect parameters (empty for the base model).
+    effect : effect name (or a tuple of names, applied in turn), or None for the base model.
+    values : (k,) fitted effect parameters (empty for the base model; concatenated for a
+        tuple of effects).
     cov : (k, k) covariance of ``values`` (Gauss–Newton, scaled by the residual variance).
     offsets_deg : (W, 2) per-wearer offsets θ, φ in degrees (NaN for wearers without rows).
     residuals_deg : (N, 2) measured − predicted, θ, φ in degrees, on the rows fitted.
@@ -131,7 +142,7 @@ class FitResult(NamedTuple):
     success : whether the optimiser converged.
     """
 
-    effect: str | None
+    effect: str | tuple[str, ...] | None
     values: FloatArray
     cov: FloatArray
     offsets_deg: FloatArray
@@ -141,20 +152,38 @@ class FitResult(NamedTuple):
     success: bool
 
 
-def neutral(effect: str | None) -> FloatArray:
-    return np.zeros(0) if effect is None else np.asarray(EFFECTS[effect].neutral, float)
+Effects = str | tuple[str, ...] | None
 
 
-def model_for(camera: CameraModel, effect: str | None, values: npt.ArrayLike
+def effect_names(effect: Effects) -> tuple[str, ...]:
+    """The effect(s) of a model as a tuple (empty for the base model)."""
+    if effect is None:
+        return ()
+    return (effect,) if isinstance(effect, str) else tuple(effect)
+
+
+def n_values(effect: Effects) -> int:
+    return sum(len(EFFECTS[n].params) for n in effect_names(effect))
+
+
+def neutral(effect: Effects) -> FloatArray:
+    return np.asarray([v for n in effect_names(effect) for v in EFFECTS[n].neutral], float)
+
+
+def model_for(camera: CameraModel, effect: Effects, values: npt.ArrayLike
               ) -> tuple[DeviceModel, Wearer]:
     """The nominal device and a neutral wearer, with ``effect`` applied at ``values``."""
     dev, w = DeviceModel(camera=camera), Wearer(noise_deg=0.0)
-    if effect is not None:
-        dev, w = EFFECTS[effect].apply(dev, w, np.asarray(values, dtype=np.float64))
+    v = np.asarray(values, dtype=np.float64)
+    i = 0
+    for n in effect_names(effect):
+        k = len(EFFECTS[n].params)
+        dev, w = EFFECTS[n].apply(dev, w, v[i:i + k])
+        i += k
     return dev, w
 
 
-def predict(data: FixationData, effect: str | None, values: npt.ArrayLike,
+def predict(data: FixationData, effect: Effects, values: npt.ArrayLike,
             offsets_deg: FloatArray) -> FloatArray:
     """Predicted θ, φ (N, 2, rad) from the camera: the forward model of sim.model.
 
@@ -209,30 +238,42 @@ def _undistort(cam: CameraModel, px: FloatArray, start: FloatArray, iters: int =
     return xy
 
 
-def residuals_deg(data: FixationData, effect: str | None, values: npt.ArrayLike,
+def residuals_deg(data: FixationData, effect: Effects, values: npt.ArrayLike,
                   offsets_deg: FloatArray) -> FloatArray:
     """Measured − predicted (N, 2) in degrees."""
     return np.degrees(data.measured - predict(data, effect, values, offsets_deg))
 
 
-def _scale(effect: str | None) -> FloatArray:
-    if effect is None:
-        return np.zeros(0)
-    return np.array([max(hi, 1e-6) for _, hi in EFFECTS[effect].realistic]) * 0.5
+def _scale(effect: Effects) -> FloatArray:
+    return np.array([max(hi, 1e-6) for n in effect_names(effect)
+                     for _, hi in EFFECTS[n].realistic]) * 0.5
 
 
-def fit(data: FixationData, effect: str | None = None, weights: FloatArray | None = None,
+def _bounds(effect: Effects) -> tuple[FloatArray, FloatArray] | None:
+    names = effect_names(effect)
+    if not any(n in BOUNDS for n in names):
+        return None
+    lo, hi = [], []
+    for n in names:
+        k = len(EFFECTS[n].params)
+        b = BOUNDS.get(n, ((-np.inf,) * k, (np.inf,) * k))
+        lo += list(b[0])
+        hi += list(b[1])
+    return np.asarray(lo, float), np.asarray(hi, float)
+
+
+def fit(data: FixationData, effect: Effects = None, weights: FloatArray | None = None,
         start: FloatArray | None = None) -> FitResult:
     """Least-squares fit of the base model (``effect=None``) or base + ``effect``.
 
     Parameters
     ----------
     data : fixations to fit.
-    effect : registered effect name or None.
+    effect : registered effect name (or a tuple of names), or None.
     weights : (W,) 1/σ per wearer (degrees⁻¹); 1 if None.
     start : initial effect values (neutral if None).
     """
-    k = 0 if effect is None else len(EFFECTS[effect].params)
+    k = n_values(effect)
     n_w = len(data.wearers)
     present = np.bincount(data.wearer_idx, minlength=n_w) > 0
     widx_map = np.cumsum(present) - 1  # compact index of present wearers
@@ -286,13 +327,14 @@ def fit(data: FixationData, effect: str | None = None, weights: FloatArray | Non
 
     lo = np.full(k + 2 * n_p, -np.inf)
     hi = np.full(k + 2 * n_p, np.inf)
-    if effect in BOUNDS:
-        lo[:k], hi[:k] = BOUNDS[effect]
+    bounds = _bounds(effect)
+    if bounds is not None:
+        lo[:k], hi[:k] = bounds
         x0[:k] = np.clip(x0[:k], lo[:k] + 1e-9, hi[:k] - 1e-9)
     x_scale = np.concatenate([_scale(effect), np.ones(2 * n_p)])
     # Levenberg–Marquardt (MINPACK) converges in far fewer steps on this small dense
     # problem; trf only where an effect needs bounds.
-    method = "trf" if effect in BOUNDS else "lm"
+    method = "trf" if bounds is not None else "lm"
     res = least_squares(fun, x0, jac=jac, bounds=(lo, hi) if method == "trf" else (-np.inf, np.inf),
                         x_scale=x_scale, method=method, xtol=1e-8, ftol=1e-8, gtol=1e-8,
                         max_nfev=200)

@@ -1,10 +1,23 @@
-"""Held-out split by target location AND time, and cross-fitted held-out errors.
+"""Held-out split that covers every covariate in every fold, and cross-fitted held-out errors.
 
-Each fixation gets a location group (a checkerboard of 5° cells of the target's direction
-from the camera) and a time half (before/after the median time of its wearer's session).
-Four cross-fits train on one (location, time) cell and predict the diagonally opposite one,
-so every prediction is for targets at directions and times the fit never saw: a model that
-only memorises where the data were cannot win, a physical effect that extrapolates does.
+A split that cuts along one covariate (e.g. "first vs second half of each session") cuts
+along everything the protocol's order ties to it: with the distances visited near to far,
+time halves are near vs far distances, and a fit on one half must extrapolate a parallax
+term to the other, where a drift term would have been right. So the split here is
+*stratified and blocked*:
+
+* strata are (wearer, session, distance band): every fold holds fixations from every
+  wearer, every session and every distance;
+* within a stratum, fixations in recording order (the session's own clock: timestamps that
+  restart per session do not matter) are cut into blocks of :data:`BLOCK` consecutive
+  fixations, and each run of ``K`` consecutive blocks is dealt to the ``K`` folds in a random
+  order: every fold spans the whole session in time, and, whether targets came in random
+  or raster order, every part of the screen and of the gaze directions;
+* blocks (not single fixations) keep neighbours in time together, so slow error that
+  wanders from one fixation to the next cannot leak between fit and test.
+
+``K`` cross-fits train on all folds but one and predict the one left out. The fold
+assignment is seeded (:data:`SEED`), so a dataset always gets the same split.
 """
 
 from __future__ import annotations
@@ -18,23 +31,53 @@ from .fit import FitResult, FixationData, fit, residuals_deg
 
 FloatArray = npt.NDArray[np.float64]
 
-CELL_DEG = 5.0
+#: Number of folds.
+K = 4
+#: Consecutive fixations (in recording order) kept together in one fold.
+BLOCK = 4
+#: Distances are banded into at most this many quantile bands (each its own stratum).
+DISTANCE_BANDS = 5
+SEED = 20250526
+
+SPLIT_TEXT = (f"{K}-fold, stratified by wearer x session x distance band, blocks of {BLOCK} "
+              "consecutive fixations dealt to the folds in turn (every fold spans every "
+              "wearer, session, distance, time in session and screen region); fit on "
+              f"{K - 1} folds, test on the one left out")
 
 
-def split_groups(data: FixationData, cell_deg: float = CELL_DEG) -> npt.NDArray[np.int64]:
-    """Cell 0..3 = 2·time_half + location_group for every fixation."""
-    t = data.targets_mm
-    th = np.degrees(np.arctan2(t[:, 0], t[:, 2]))
-    ph = np.degrees(np.arctan2(t[:, 1], t[:, 2]))
-    loc = (np.floor(th / cell_deg) + np.floor(ph / cell_deg)).astype(np.int64) % 2
-    # Time half within each wearer: the wearer's own median time.
-    n_w = len(data.wearers)
-    med = np.zeros(n_w)
-    for i in range(n_w):  # per wearer, not per sample
-        ts = data.t_s[data.wearer_idx == i]
-        med[i] = np.median(ts) if ts.size else 0.0
-    late = (data.t_s > med[data.wearer_idx]).astype(np.int64)
-    return 2 * late + loc
+def distance_bands(distance: FloatArray, n: int = DISTANCE_BANDS) -> npt.NDArray[np.int64]:
+    """Band index per fixation: the distinct distances if there are few, else quantiles."""
+    d = np.round(np.asarray(distance, float), 3)
+    uniq = np.unique(d)
+    if uniq.size <= 2 * n:
+        return np.searchsorted(uniq, d).astype(np.int64)
+    edges = np.unique(np.quantile(d, np.linspace(0, 1, n + 1)[1:-1]))
+    return np.searchsorted(edges, d, side="right").astype(np.int64)
+
+
+def split_groups(data: FixationData, k: int = K, block: int = BLOCK,
+                 seed: int = SEED) -> npt.NDArray[np.int64]:
+    """Fold 0..k−1 of every fixation (see the module docstring)."""
+    n = len(data)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    sess = data.session_idx if data.session_idx is not None else data.wearer_idx
+    band = distance_bands(data.covariates["distance"])
+    stratum = np.unique(np.stack([data.wearer_idx, sess, band], 1), axis=0,
+                        return_inverse=True)[1].ravel()
+    order = np.lexsort((data.t_s, stratum))          # recording order within each stratum
+    s_sorted = stratum[order]
+    start = np.r_[0, np.flatnonzero(np.diff(s_sorted)) + 1]
+    pos = np.arange(n) - np.repeat(start, np.diff(np.r_[start, n]))
+    blk = pos // block                               # block number within its stratum
+    cycle, slot = blk // k, blk % k
+    # one random deal of the k folds per (stratum, cycle of k blocks)
+    rng = np.random.default_rng(seed)
+    n_cycles = int(cycle.max()) + 1
+    deal = np.argsort(rng.random((int(stratum.max()) + 1, n_cycles, k)), axis=2)
+    folds = np.empty(n, np.int64)
+    folds[order] = deal[s_sorted, cycle, slot]
+    return folds
 
 
 class HeldOut(NamedTuple):
@@ -43,9 +86,9 @@ class HeldOut(NamedTuple):
     Attributes
     ----------
     residuals_deg : (N, 2) held-out residual of every fixation (NaN where its wearer had no
-        training rows in the opposite cell).
+        training rows).
     errors_deg : (N,) Eq. 7 angular error of those residuals.
-    fits : the four fold fits (training cell 0..3).
+    fits : the fold fits (fold left out 0..K−1).
     """
 
     residuals_deg: FloatArray
@@ -53,14 +96,15 @@ class HeldOut(NamedTuple):
     fits: tuple[FitResult, ...]
 
 
-def cross_fit(data: FixationData, effect: str | None, groups: npt.NDArray[np.int64],
-              weights: FloatArray | None = None, start: FloatArray | None = None) -> HeldOut:
-    """Fit on each (location, time) cell, predict the opposite cell (3 − cell)."""
+def cross_fit(data: FixationData, effect: str | tuple[str, ...] | None,
+              groups: npt.NDArray[np.int64], weights: FloatArray | None = None,
+              start: FloatArray | None = None) -> HeldOut:
+    """Fit on all folds but one, predict the one left out, for every fold."""
     res = np.full((len(data), 2), np.nan)
     fits = []
-    for cell in range(4):
-        train = np.flatnonzero(groups == cell)
-        test = np.flatnonzero(groups == 3 - cell)
+    for fold in range(int(groups.max()) + 1 if groups.size else 0):
+        train = np.flatnonzero(groups != fold)
+        test = np.flatnonzero(groups == fold)
         if train.size == 0 or test.size == 0:
             continue
         f = fit(data.subset(train), effect, weights, start)
@@ -71,3 +115,38 @@ def cross_fit(data: FixationData, effect: str | None, groups: npt.NDArray[np.int
         r[~ok] = np.nan
         res[test] = r
     return HeldOut(res, np.hypot(res[:, 0], res[:, 1]), tuple(fits))
+
+
+#: Covariates whose within-session correlation is at least this are reported as confounded.
+CONFOUNDED = 0.8
+
+
+def confounding(data: FixationData, names: tuple[str, ...] = ("time", "distance",
+                                                               "eccentricity")
+                ) -> list[dict]:
+    """Pairs of covariates the recording order ties together within sessions.
+
+    Each covariate is centred within each (wearer, session); a pooled correlation of
+    ``CONFOUNDED`` or more means the order of recording (e.g. distances visited near to
+    far) makes effects along one hard to tell from effects along the other.
+    """
+    sess = data.session_idx if data.session_idx is not None else data.wearer_idx
+    cnt = np.bincount(sess).astype(float)
+    cent = {}
+    for n in names:
+        x = data.covariates.get(n)
+        if x is None or x.ndim != 1:
+            continue
+        m = np.bincount(sess, x) / np.maximum(cnt, 1)
+        cent[n] = x - m[sess]
+    out = []
+    keys = list(cent)
+    for i, a in enumerate(keys):
+        for b in keys[i + 1:]:
+            sa, sb = np.std(cent[a]), np.std(cent[b])
+            if sa < 1e-12 or sb < 1e-12:
+                continue
+            r = float(np.mean(cent[a] * cent[b]) / (sa * sb))
+            if abs(r) >= CONFOUNDED:
+                out.append({"covariates": [a, b], "correlation": r})
+    return out

@@ -1,8 +1,10 @@
 """The diagnosis as JSON, as text, and as a usable extended model file.
 
-JSON keys (DESIGN §10): ``discrepancy``, ``cause``, ``parameters``, ``intervals`` (Wald 95%
-from the Gauss–Newton covariance), ``heldout_error_deg`` {``base``, ``extended``},
-``gain_deg``, ``unexplained``, ``unexplained_covariate``, ``alternatives``, plus the evidence
+JSON keys (DESIGN §10; the schema is :class:`~.schema.Report`, every key always present):
+``discrepancy``, ``cause``, ``parameters``, ``intervals`` (Wald 95% from the Gauss–Newton
+covariance), ``heldout_error_deg`` {``base``, ``extended``}, ``gain_deg``, ``unexplained``,
+``unexplained_covariate``, ``extension`` (the generic smooth correction), ``alternatives``,
+plus the evidence
 behind them (every effect's held-out gain and p-value, the residual structure tests, what
 the data can and cannot tell apart) and what the numbers were measured on.
 
@@ -23,13 +25,16 @@ from ..core.atomic import read_json
 from ..core.errors import FormatError
 from ..sim.effects import EFFECTS, effects_from_json
 from ..sim.model import DeviceModel
+from . import extension as ext
+from .heldout import SPLIT_TEXT
+from .schema import Extension, Report, clean
 from .search import Diagnosis
 
 MODEL_SCHEMA = "gazecorr.extended_model/1"
 Z95 = 1.959963984540054
 
 
-def _f(x: float) -> float | None:
+def _f(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
@@ -45,22 +50,43 @@ def _not_identifiable(dg: Diagnosis, noise_deg: float) -> list[str]:
     return out
 
 
-def to_json(dg: Diagnosis, source: str | None = None) -> dict:
-    """The report as a JSON-ready dict."""
+def _mean_rows(x: np.ndarray, rows: np.ndarray) -> float | None:
+    return _f(float(np.nanmean(x[rows]))) if rows.any() and np.isfinite(x[rows]).any() else None
+
+
+def _extension(dg: Diagnosis) -> Extension | None:
+    e = dg.extension
+    if e is None:
+        return None
+    return clean({"effect": ext.NAME, "covariate": e.covariate,
+                  "basis": ext.BASIS + (", one field per wearer" if e.per_wearer else ""),
+                  "order": e.order,
+                  "parameters": e.values if not e.per_wearer else [],
+                  "heldout_error_deg": _mean_rows(e.heldout_errors_deg, dg.heldout_rows),
+                  "gain_deg": e.gain_deg, "p_value": e.p_value, "kept": e.kept,
+                  "cv_error_by_order": e.cv_errors})
+
+
+def to_json(dg: Diagnosis, source: str | None = None) -> Report:
+    """The report as a JSON-ready dict of the :class:`~.schema.Report` schema (no NaN:
+    every non-finite number is None, i.e. JSON null)."""
     rows = dg.heldout_rows
-    base_err = float(np.mean(dg.base_heldout.errors_deg[rows])) if rows.any() else float("nan")
-    final_err = (float(np.mean(dg.final_heldout.errors_deg[rows])) if rows.any()
-                 else float("nan"))
-    params: dict[str, float] = {}
-    intervals: dict[str, list[float]] = {}
+    base_err = _mean_rows(dg.base_heldout.errors_deg, rows)
+    final_err = _mean_rows(dg.final_errors_deg, rows)
+    params: dict[str, float | None] = {}
+    intervals: dict[str, list[float | None]] = {}
     if dg.cause:
         eff = EFFECTS[dg.cause]
         se = np.sqrt(np.clip(np.diag(dg.final.cov), 0, None))
         for p, v, s in zip(eff.params, dg.final.values, se):
-            params[p] = float(v)
+            params[p] = _f(v)
             intervals[p] = [_f(v - Z95 * s), _f(v + Z95 * s)]
-    noise = float(np.sqrt(np.nanmean(dg.base.residuals_deg ** 2)))
+    res = dg.base.residuals_deg
+    noise = float(np.sqrt(np.nanmean(res ** 2))) if np.isfinite(res).any() else float("nan")
     leftover = dg.leftover
+    data = dg.data
+    n_sessions = (int(np.unique(data.session_idx).size) if data is not None
+                  and data.session_idx is not None else dg.n_wearers)
     out = {
         "discrepancy": bool(dg.discrepancy),
         "cause": dg.cause,
@@ -70,110 +96,156 @@ def to_json(dg: Diagnosis, source: str | None = None) -> dict:
         "units": dict(zip(EFFECTS[dg.cause].params, EFFECTS[dg.cause].units)) if dg.cause else {},
         "intervals": intervals,
         "interval_kind": "Wald 95% (Gauss-Newton covariance, residual-variance scaled)",
-        "heldout_error_deg": {"base": _f(base_err), "extended": _f(final_err)},
-        "gain_deg": _f(base_err - final_err),
+        "heldout_error_deg": {"base": base_err, "extended": final_err},
+        "gain_deg": (base_err - final_err) if base_err is not None and final_err is not None
+        else None,
         "unexplained": bool(dg.unexplained),
         "unexplained_covariate": leftover.covariate if leftover else None,
         "unexplained_rms_deg": _f(leftover.rms_deg) if leftover else None,
-        "alternatives": [{k: (_f(v) if isinstance(v, float) else v) for k, v in a.items()}
-                         for a in dg.alternatives],
+        "extension": _extension(dg),
+        "alternatives": [dict(a) for a in dg.alternatives],
         "not_identifiable": _not_identifiable(dg, noise / math.sqrt(2)),
         "per_wearer": {w: {"parameters": v, "standard_errors": e}
                        for w, (v, e) in dg.per_wearer.items()},
         "varies_by_wearer": (None if dg.heterogeneity_p is None
+                             or not math.isfinite(dg.heterogeneity_p)
                              else bool(dg.heterogeneity_p < 0.05)),
-        "heterogeneity_p": _f(dg.heterogeneity_p) if dg.heterogeneity_p is not None else None,
+        "heterogeneity_p": dg.heterogeneity_p,
         "effects": {
-            n: {"gain_deg": _f(r.gain_deg), "p_value": _f(r.p_value), "confirmed": r.confirmed,
-                "parameters": r.full.values.tolist(),
-                "heldout_error_deg": _f(float(np.mean(r.heldout.errors_deg[rows])))
-                if rows.any() else None,
-                "signature_deg": _f(r.signature_deg),
-                "collinearity": {k: _f(v) for k, v in dg.collinearity.get(n, {}).items()}}
+            n: {"gain_deg": r.gain_deg, "p_value": r.p_value, "confirmed": bool(r.confirmed),
+                "parameters": r.full.values, "heldout_error_deg":
+                _mean_rows(r.heldout.errors_deg, rows), "signature_deg": r.signature_deg,
+                "collinearity": dict(dg.collinearity.get(n, {}))}
             for n, r in dg.effects.items()},
         "structure": {
-            "base": {k: {"F": _f(s.f), "p": _f(s.p), "dof": s.dof, "rms_deg": _f(s.rms_deg)}
+            "base": {k: {"F": s.f, "p": s.p, "dof": s.dof, "rms_deg": s.rms_deg}
                      for k, s in dg.structure_base.items()},
-            "final": {k: {"F": _f(s.f), "p": _f(s.p), "dof": s.dof, "rms_deg": _f(s.rms_deg)}
+            "final": {k: {"F": s.f, "p": s.p, "dof": s.dof, "rms_deg": s.rms_deg}
                       for k, s in dg.structure_final.items()},
         },
         "data": {"source": source, "n_fixations": dg.n_fixations, "n_wearers": dg.n_wearers,
-                 "n_heldout": int(rows.sum()),
-                 "split": "location (5-degree checkerboard of target directions) x time "
-                          "(halves of each wearer's session); fit on one cell, "
-                          "test on the opposite one",
-                 "base_rms_deg": _f(noise)},
-        "offsets_deg": {w: [_f(v) for v in dg.final.offsets_deg[i]]
-                        for i, w in enumerate(dg.data.wearers)} if dg.data else {},
+                 "n_sessions": n_sessions, "n_heldout": int(rows.sum()), "split": SPLIT_TEXT,
+                 "base_rms_deg": noise, "confounding": list(dg.confounding)},
+        "offsets_deg": ({w: dg.final_offsets_deg[i] for i, w in enumerate(data.wearers)}
+                        if data is not None else {}),
     }
-    return out
+    return clean(out)
 
 
-def to_text(rep: dict) -> str:
-    """A human-readable summary of :func:`to_json`'s dict."""
-    d = rep["data"]
-    lines = [f"Diagnosis of {d['n_fixations']} fixations from {d['n_wearers']} wearer(s)"
-             + (f" ({d['source']})" if d.get("source") else ""),
-             f"Held-out split: {d['split']} ({d['n_heldout']} held-out fixations).", ""]
-    h = rep["heldout_error_deg"]
-    if rep["cause"]:
-        lines.append(f"Discrepancy: yes. Cause: {rep['cause']}.")
-        lines.append(f"  Why: {rep['explanation']}")
-        lines.append(f"  Shows as: {rep['signature']}")
-        for p, v in rep["parameters"].items():
-            lo, hi = rep["intervals"][p]
-            lines.append(f"  {p} = {v:.4g} {rep['units'][p]}  (95% interval {lo:.4g} … {hi:.4g})")
-        lines.append(f"  Held-out mean error: base {h['base']:.3f}° → extended "
-                     f"{h['extended']:.3f}° (gain {rep['gain_deg']:.3f}°).")
-        if rep["varies_by_wearer"]:
-            first = next(iter(rep["parameters"]))
-            per = {w: v["parameters"][0] for w, v in rep["per_wearer"].items()}
-            lines.append(f"  It differs between wearers (Cochran's Q p = "
-                         f"{rep['heterogeneity_p']:.2g}); {first} per wearer: "
-                         + ", ".join(f"{w} {v:.4g}" for w, v in per.items()))
-    elif rep["discrepancy"]:
+def _num(x: object, fmt: str = ".3f", unit: str = "") -> str:
+    """A number for the text report; 'n/a' for None, NaN or anything not a number."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        return "n/a"
+    return f"{x:{fmt}}{unit}"
+
+
+def to_text(rep: Report | dict) -> str:
+    """A human-readable summary of :func:`to_json`'s dict.
+
+    Reads only schema keys (:mod:`.schema`) and renders a missing or null value as
+    'n/a', so no report shape makes it fail.
+    """
+    d = rep.get("data") or {}
+    h = rep.get("heldout_error_deg") or {}
+    src = d.get("source")
+    lines = [f"Diagnosis of {d.get('n_fixations', 'n/a')} fixations from "
+             f"{d.get('n_wearers', 'n/a')} wearer(s)" + (f" ({src})" if src else ""),
+             f"Held-out split: {d.get('split', 'n/a')} ({d.get('n_heldout', 'n/a')} held-out "
+             "fixations).", ""]
+    cause = rep.get("cause")
+    if cause:
+        lines.append(f"Discrepancy: yes. Cause: {cause}.")
+        lines.append(f"  Why: {rep.get('explanation') or 'n/a'}")
+        lines.append(f"  Shows as: {rep.get('signature') or 'n/a'}")
+        units = rep.get("units") or {}
+        intervals = rep.get("intervals") or {}
+        for p, v in (rep.get("parameters") or {}).items():
+            iv = list(intervals.get(p) or []) + [None, None]
+            lines.append(f"  {p} = {_num(v, '.4g')} {units.get(p, '')}  (95% interval "
+                         f"{_num(iv[0], '.4g')} … {_num(iv[1], '.4g')})")
+    elif rep.get("discrepancy"):
         lines.append("Discrepancy: yes, but no registered effect explains it.")
     else:
         lines.append("Discrepancy: none found. The base model (nominal device + per-wearer "
-                     f"offsets) fits: held-out mean error {h['base']:.3f}°.")
-    if rep["unexplained"]:
-        lines.append(f"Unexplained structure left along '{rep['unexplained_covariate']}' "
-                     f"(RMS {rep['unexplained_rms_deg']:.3f}°).")
-    for a in rep["alternatives"]:
-        if a["reason"] == "partial":
-            lines.append(f"  {a['effect']} improves held-out error but only mimics part of it "
-                         f"(explains {a['explained_fraction']:.0%} of the structure).")
+                     f"offsets) fits: held-out mean error {_num(h.get('base'), '.3f', '°')}.")
+    if rep.get("discrepancy"):
+        lines.append(f"  Held-out mean error: base {_num(h.get('base'), '.3f', '°')} → "
+                     f"extended {_num(h.get('extended'), '.3f', '°')} "
+                     f"(gain {_num(rep.get('gain_deg'), '.3f', '°')}).")
+    if cause and rep.get("varies_by_wearer"):
+        per = {w: (v.get("parameters") or [None])[0]
+               for w, v in (rep.get("per_wearer") or {}).items()}
+        first = next(iter(rep.get("parameters") or {"value": None}))
+        lines.append(f"  It differs between wearers (Cochran's Q p = "
+                     f"{_num(rep.get('heterogeneity_p'), '.2g')}); {first} per wearer: "
+                     + ", ".join(f"{w} {_num(v, '.4g')}" for w, v in per.items()))
+    if rep.get("unexplained"):
+        lines.append(f"Unexplained structure left along '{rep.get('unexplained_covariate')}' "
+                     f"(RMS {_num(rep.get('unexplained_rms_deg'), '.3f', '°')}).")
+    e = rep.get("extension")
+    if e:
+        verdict = ("kept in the extended model" if e.get("kept")
+                   else "not kept (it does not beat the model without it on held-out data)")
+        lines.append(f"  Generic extension: {e.get('effect')}, order {e.get('order')} "
+                     f"({e.get('basis')}); held-out gain "
+                     f"{_num(e.get('gain_deg'), '.4f', '°')} (p = {_num(e.get('p_value'), '.2g')})"
+                     f": {verdict}.")
+    for a in rep.get("alternatives") or []:
+        name = a.get("effect")
+        if a.get("reason") == "partial":
+            lines.append(f"  {name} improves held-out error but only mimics part of the "
+                         f"structure (explains {_num(a.get('explained_fraction'), '.0%')} "
+                         "of it).")
         else:
-            lines.append(f"  Cannot be told apart from the cause on these data: {a['effect']} "
-                         f"(held-out {a['heldout_error_deg']:.3f}°, p = {a['p_vs_cause']:.2g}).")
-    if rep["not_identifiable"]:
+            lines.append(f"  Cannot be told apart from the cause on these data: {name} "
+                         f"(held-out {_num(a.get('heldout_error_deg'), '.3f', '°')}, "
+                         f"p = {_num(a.get('p_vs_cause'), '.2g')}).")
+    for c in d.get("confounding") or []:
+        pair = " and ".join(c.get("covariates") or [])
+        lines.append(f"  The recording order ties {pair} together (within-session "
+                     f"correlation {_num(c.get('correlation'), '.2f')}): effects along one "
+                     "are hard to tell from effects along the other.")
+    if rep.get("not_identifiable"):
         lines.append("Not identifiable on these data (absorbed by the per-wearer offsets at "
                      f"realistic magnitudes): {', '.join(rep['not_identifiable'])}.")
     lines.append("")
     lines.append("Effect          held-out gain   p (paired, 1-sided)   confirmed")
-    for n, e in rep["effects"].items():
-        lines.append(f"{n:15s} {e['gain_deg']:+10.4f}°   {e['p_value']:12.3g}        "
-                     f"{'yes' if e['confirmed'] else 'no'}")
+    for n, ev in (rep.get("effects") or {}).items():
+        lines.append(f"{n:15s} {_num(ev.get('gain_deg'), '+10.4f', '°'):>11s}   "
+                     f"{_num(ev.get('p_value'), '12.3g'):>12s}        "
+                     f"{'yes' if ev.get('confirmed') else 'no'}")
     return "\n".join(lines) + "\n"
 
 
 def save_model(path: str | Path, dg: Diagnosis, device: DeviceModel | None = None,
                source: str | None = None) -> Path:
-    """Write the extended model (nominal device + diagnosed effect) atomically."""
+    """Write the extended model (nominal device + diagnosed effect + the generic extension
+    when it was kept) atomically."""
     from ..core.atomic import atomic_write_json
 
+    assert dg.data is not None
     dev = device or DeviceModel(camera=dg.data.camera)
-    effects = {dg.cause: dg.final.values.tolist()} if dg.cause else {}
-    per_wearer = ({w: {dg.cause: v} for w, (v, _) in dg.per_wearer.items()}
-                  if dg.cause and dg.heterogeneity_p is not None and dg.heterogeneity_p < 0.05
-                  else {})
+    effects: dict[str, list[float]] = {dg.cause: dg.final.values.tolist()} if dg.cause else {}
+    per_wearer: dict[str, dict[str, list[float]]] = (
+        {w: {dg.cause: v} for w, (v, _) in dg.per_wearer.items()}
+        if dg.cause and dg.heterogeneity_p is not None and dg.heterogeneity_p < 0.05 else {})
+    e = dg.extension
+    if e is not None and e.kept:
+        if e.per_wearer:
+            for w, v in e.per_wearer.items():
+                per_wearer.setdefault(w, {})[ext.NAME] = v.tolist()
+        else:
+            effects[ext.NAME] = e.values.tolist()
     doc = {"schema": MODEL_SCHEMA, "effects": effects, "device": dev.to_dict(),
            "wearer_effects": per_wearer,
-           "wearer_offsets_deg": {w: dg.final.offsets_deg[i].tolist()
+           "wearer_offsets_deg": {w: dg.final_offsets_deg[i].tolist()
                                   for i, w in enumerate(dg.data.wearers)},
            "provenance": {"made_by": "gazecorr diagnose", "source": source,
-                          "n_fixations": dg.n_fixations}}
-    atomic_write_json(path, doc)
+                          "n_fixations": dg.n_fixations,
+                          "generic_extension": None if e is None or not e.kept else
+                          {"covariate": e.covariate, "order": e.order,
+                           "per_wearer": bool(e.per_wearer), "heldout_gain_deg": e.gain_deg}}}
+    atomic_write_json(path, clean(doc), allow_nan=False)
     return Path(path)
 
 

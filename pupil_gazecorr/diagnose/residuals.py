@@ -67,6 +67,20 @@ def covariate_basis(name: str, x: FloatArray) -> FloatArray | None:
         for j in range(3):
             out[np.arange(x.shape[0]), w * 3 + j] = quad[:, j]
         return out
+    if name == "session":
+        # one offset per (wearer, session) beyond the wearer's own: each wearer's first
+        # session is the reference (the wearer intercepts span it)
+        w, ses = x[:, 0].astype(np.int64), x[:, 1].astype(np.int64)
+        uniq = np.unique(ses)
+        first = {int(wi): int(ses[w == wi].min()) for wi in np.unique(w)}
+        extra = [s for s in uniq if first[int(w[ses == s][0])] != s]
+        if not extra:
+            return None
+        col = {int(s): j for j, s in enumerate(extra)}
+        out = np.zeros((x.shape[0], len(extra)))
+        keep = np.isin(ses, extra)
+        out[np.flatnonzero(keep), [col[int(s)] for s in ses[keep]]] = 1.0
+        return out
     if name == "previous_target":
         if np.ptp(x, axis=0).max() < 1e-6:
             return None

@@ -33,11 +33,22 @@ from scipy import stats
 
 from ..core.dataset import Dataset
 from ..sim.effects import EFFECTS
+from . import extension as ext
 from .fit import FitResult, FixationData, fit, predict, wearer_weights
-from .heldout import HeldOut, cross_fit, split_groups
+from .heldout import HeldOut, confounding, cross_fit, split_groups
 from .residuals import Structure, conditional_gain, overlap, structure_table
+from .schema import alternative
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Registry entries that are not physical causes: the generic extension's own basis.
+GENERIC_EFFECTS = (ext.NAME,)
+
+
+def searched_effects() -> list[str]:
+    """The registered effects the search tries as causes (all but the generic ones)."""
+    return [n for n in EFFECTS if n not in GENERIC_EFFECTS]
+
 
 ALPHA = 0.05
 #: A cause must remove at least this fraction of the base model's structure along the
@@ -49,6 +60,8 @@ MIN_OVERLAP = 0.5
 #: Signatures this collinear (largest canonical correlation, after the offsets) cannot be
 #: told apart on the data at hand.
 COLLINEAR = 0.98
+#: ... unless the whole-data fits differ by at least this χ² (5 σ): then the data resolve them.
+CHI2_RESOLVED = 25.0
 
 
 @dataclass
@@ -96,6 +109,29 @@ class Diagnosis:
     data: FixationData | None = None
     per_wearer: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
     heterogeneity_p: float | None = None
+    extension: ext.ExtensionResult | None = None
+    groups: npt.NDArray[np.int64] | None = None
+    confounding: list[dict] = field(default_factory=list)
+
+    @property
+    def extended(self) -> bool:
+        """Whether the generic extension is part of the final model."""
+        return self.extension is not None and self.extension.kept
+
+    @property
+    def final_errors_deg(self) -> FloatArray:
+        """Held-out errors of the final model (with the generic extension when kept)."""
+        if self.extended:
+            assert self.extension is not None
+            return self.extension.heldout_errors_deg
+        return self.final_heldout.errors_deg
+
+    @property
+    def final_offsets_deg(self) -> FloatArray:
+        if self.extended:
+            assert self.extension is not None
+            return self.extension.offsets_deg
+        return self.final.offsets_deg
 
     @property
     def final(self) -> FitResult:
@@ -169,7 +205,7 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
     progress : show a tqdm bar over the effects.
     """
     data = ds if isinstance(ds, FixationData) else FixationData.from_dataset(ds)
-    names = list(EFFECTS) if effects is None else list(effects)
+    names = searched_effects() if effects is None else list(effects)
     # Weights: per-wearer noise from the best-fitting model on all data (an effect left
     # out of the model would otherwise inflate every wearer's noise estimate).
     base0 = fit(data)
@@ -214,11 +250,13 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
         for r in confirmed[1:]:
             p = _paired_p(r.heldout.errors_deg[rows] - best.heldout.errors_deg[rows], "two-sided")
             c = collin[cause][r.name]
-            if p >= alpha or c >= COLLINEAR:
-                alternatives.append({"effect": r.name, "reason": "indistinguishable",
-                                     "heldout_error_deg": _mean(r.heldout.errors_deg[rows]),
-                                     "p_vs_cause": p, "collinearity": c,
-                                     "parameters": r.full.values.tolist()})
+            # Collinear signatures are only indistinguishable if the data do not resolve
+            # them either: with enough fixations even 0.98-collinear effects separate.
+            dchi2 = 2.0 * (r.full.cost - best.full.cost)
+            if p >= alpha or (c >= COLLINEAR and dchi2 < CHI2_RESOLVED):
+                alternatives.append(alternative(
+                    r.name, "indistinguishable", _mean(r.heldout.errors_deg[rows]),
+                    r.full.values, p_vs_cause=p, collinearity=c, delta_chi2=dchi2))
 
     row_w = weights[data.wearer_idx]
     s_base = structure_table(base.residuals_deg, data.wearer_idx, row_w, data.covariates)
@@ -238,12 +276,9 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
                      leftover.covariate, data.covariates[leftover.covariate])
         if (explained < MIN_EXPLAINED and ov > MIN_OVERLAP) or p_cond >= a_eff:
             r = results[cause]
-            alternatives.insert(0, {"effect": cause, "reason": "partial",
-                                    "heldout_error_deg": _mean(r.heldout.errors_deg[rows]),
-                                    "explained_fraction": explained,
-                                    "p_given_covariate": p_cond,
-                                    "overlap": ov,
-                                    "parameters": r.full.values.tolist()})
+            alternatives.insert(0, alternative(
+                cause, "partial", _mean(r.heldout.errors_deg[rows]), r.full.values,
+                explained_fraction=explained, p_given_covariate=p_cond, overlap=ov))
             cause = None
             for alt in alternatives[1:]:
                 alt["reason"] = "partial"  # it was indistinguishable from a mimic
@@ -253,8 +288,18 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
     per_wearer, het_p = ({}, None)
     if cause and len(data.wearers) > 1:
         per_wearer, het_p = per_wearer_fits(data, cause, weights, results[cause].full.values)
+    extension = None
+    if leftover is not None:
+        # No registered effect explains what is left: extend the model anyway, by a smooth
+        # correction over the gaze direction, cross-validated on the same folds.
+        fin = results[cause].full if cause else base
+        fin_ho = results[cause].heldout if cause else base_ho
+        extension = ext.fit_extension(data, cause, fin.values, fin.offsets_deg,
+                                      fin.residuals_deg, fin_ho, groups, weights, rows,
+                                      leftover.covariate, alpha)
     return Diagnosis(len(data), len(data.wearers), base, base_ho, results, cause, alternatives,
-                     s_base, s_final, leftover, rows, weights, collin, data, per_wearer, het_p)
+                     s_base, s_final, leftover, rows, weights, collin, data, per_wearer, het_p,
+                     extension, groups, confounding(data))
 
 
 def per_wearer_fits(data: FixationData, effect: str, weights: FloatArray, start: FloatArray

@@ -17,7 +17,7 @@ from ..core.atomic import read_json
 from ..core.dataset import write_dataset
 from ..core.errors import FormatError
 from .effects import EFFECTS, effects_from_json, parse_effect
-from .protocols import desk_grid, robot_grid, simulate_paper
+from .protocols import DESK_ORDERS, desk_grid, robot_grid, simulate_paper
 
 
 def read_model_effects(path: str | Path) -> dict[str, list[float]]:
@@ -33,6 +33,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--effect", action="append", default=[], metavar="NAME=V1[,V2…]",
                         help=f"switch an effect on (repeatable); known: {', '.join(EFFECTS)}")
+    parser.add_argument("--order", choices=DESK_ORDERS, default="random",
+                        help="the desk grid's recording order (default random; sequential: "
+                             "near to far, row by row; sessions: one session per distance; "
+                             "clock_restart: as sessions, each clock restarting)")
     parser.add_argument("--model", help="a saved extended model JSON ({'effects': {...}})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -49,12 +53,14 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     out = Path(args.out)
     if args.protocol == "paper":
-        paths = simulate_paper(out, args.seed, effects or None, progress=progress)
+        paths = simulate_paper(out, args.seed, effects or None, progress=progress,
+                               order=args.order)
     elif args.protocol == "robot":
         fx, meta, truth = robot_grid(args.seed, effects=effects or None, progress=progress)
         paths = {"robot": write_dataset(out, fx, meta, truth)}
     else:
-        fx, meta, truth = desk_grid(None, args.seed, effects=effects or None, progress=progress)
+        fx, meta, truth = desk_grid(None, args.seed, effects=effects or None, progress=progress,
+                                    order=args.order)
         paths = {"desk": write_dataset(out, fx, meta, truth)}
     for name, p in paths.items():
         print(f"{name}: {p}")

@@ -94,6 +94,17 @@ def _drift(dev: DeviceModel, w: Wearer, v: np.ndarray):
     return dev, w.replace(drift_deg_per_min=(float(base[0] + v[0]), float(base[1] + v[1])))
 
 
+#: The basis of :data:`EFFECTS` ``smooth_field``: the wearer's field terms (u, v, u², uv, v²),
+#: u = θ/30°, v = φ/30° of the gaze direction from the eye, for θ then for φ.
+SMOOTH_FIELD_TERMS = ("u", "v", "u2", "uv", "v2")
+
+
+def _smooth_field(dev: DeviceModel, w: Wearer, v: np.ndarray):
+    old = np.zeros((2, 5)) if w.field_deg is None else np.asarray(w.field_deg, dtype=np.float64)
+    new = old + np.asarray(v, dtype=np.float64).reshape(2, 5)
+    return dev, w.replace(field_deg=(tuple(map(float, new[0])), tuple(map(float, new[1]))))
+
+
 EFFECTS: dict[str, Effect] = {
     e.name: e
     for e in (
@@ -137,6 +148,15 @@ EFFECTS: dict[str, Effect] = {
             "Residual grows linearly with time since the session start, in a fixed direction, "
             "whatever the target's position or distance.",
             _drift),
+        Effect(
+            "smooth_field",
+            tuple(f"{ax}_{t}_deg" for ax in ("theta", "phi") for t in SMOOTH_FIELD_TERMS),
+            ("deg",) * 10, (0.0,) * 10, ((0.05, 0.3),) * 10,
+            "Not a physical cause: a smooth correction over the gaze direction that "
+            "`gazecorr diagnose` fits where no registered effect explains the structure left "
+            "(the same for every wearer; added to each wearer's own error field).",
+            "Whatever smooth, low-order pattern over the visual field the data showed.",
+            _smooth_field),
     )
 }
 

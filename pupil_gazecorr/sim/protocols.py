@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +58,8 @@ DESK_SPACING_MM = (50.0, 38.0)
 DESK_CENTRE_XY_MM = (NOMINAL_EYE_MM[0], NOMINAL_EYE_MM[1])
 DESK_FIXATION_S = 1.5        # one target every 1.5 s (1 s fixation + saccade + jitter)
 DESK_MOVE_S = 30.0           # moving the screen to the next distance
+#: Recording orders of the desk grid (:func:`desk_schedule`).
+DESK_ORDERS: tuple[str, ...] = ("random", "sequential", "sessions", "clock_restart")
 
 # --- robot grid (paper §3, training) -------------------------------------------------------
 ROBOT_N_FIXATIONS = 10_405
@@ -201,15 +204,92 @@ def desk_targets_uv() -> tuple[FloatArray, npt.NDArray[np.int64], npt.NDArray[np
     return np.stack([u, v], -1), cc, rr
 
 
+class DeskSchedule(NamedTuple):
+    """When and where each desk-grid fixation of one wearer happens (:func:`desk_schedule`).
+
+    Attributes
+    ----------
+    distance_idx : (N,) index into the protocol's distances.
+    target_idx : (N,) index into :func:`desk_targets_uv` (row-major: ``row·columns + col``).
+    session_idx : (N,) 0, 1, … (one per distance when the order records several sessions).
+    t_s : (N,) seconds since the fixation's session started (what a drift acts on).
+    clock_s : (N,) the device clock in seconds (timestamps = start + clock): continuous
+        across sessions, or restarting near zero at each session (``clock_restart``).
+    """
+
+    distance_idx: npt.NDArray[np.int64]
+    target_idx: npt.NDArray[np.int64]
+    session_idx: npt.NDArray[np.int64]
+    t_s: FloatArray
+    clock_s: FloatArray
+
+
+def desk_schedule(order: str, rng: np.random.Generator, n_targets: int, n_distances: int
+                  ) -> DeskSchedule:
+    """The recording order of one wearer's desk grid.
+
+    ``order`` is one of :data:`DESK_ORDERS`:
+
+    * ``random`` — one session; the distances in a random order, the targets in a random
+      order at each (the default; the paper's protocol);
+    * ``sequential`` — one session; near to far, the targets row by row (raster), as one
+      records by hand: time and distance go together;
+    * ``sessions`` — near to far in raster order, one session per distance, sessions
+      20 min – 3 h apart on one continuous device clock (the glasses taken off between);
+    * ``clock_restart`` — as ``sessions``, but the device clock restarts near zero at each
+      session (a phone reboot): timestamps of one wearer's sessions overlap.
+    """
+    if order not in DESK_ORDERS:
+        raise ValueError(f"unknown desk-grid order {order!r}; known: {', '.join(DESK_ORDERS)}")
+    if order == "random":
+        # (the draw sequence of the original protocol: its datasets stay bit-identical)
+        dist_order = rng.permutation(n_distances)
+    else:
+        dist_order = np.arange(n_distances)
+    several = order in ("sessions", "clock_restart")
+    d_idx, t_idx, s_idx, ts_all, clock = [], [], [], [], []
+    t = 0.0
+    session_start = 0.0
+    for b, di in enumerate(dist_order):
+        perm = rng.permutation(n_targets) if order == "random" else np.arange(n_targets)
+        if b and several:
+            t += float(rng.uniform(20 * 60.0, 3 * 3600.0))   # off the head for a while
+            session_start = t
+        elif b:
+            t += DESK_MOVE_S
+        ts = t + np.arange(n_targets) * DESK_FIXATION_S + rng.uniform(0.0, 0.3, n_targets)
+        t = float(ts[-1]) + DESK_FIXATION_S
+        d_idx.append(np.full(n_targets, di))
+        t_idx.append(perm)
+        s_idx.append(np.full(n_targets, b if several else 0))
+        ts_all.append(ts - session_start)
+        clock.append(ts)
+    t_s = np.concatenate(ts_all)
+    clock_s = np.concatenate(clock)
+    sess = np.concatenate(s_idx).astype(np.int64)
+    first = np.array([t_s[sess == k].min() for k in range(sess.max() + 1)])
+    t_s = t_s - first[sess]              # each session starts with its first fixation
+    if order == "clock_restart":
+        boot = rng.uniform(1.0, 30.0, sess.max() + 1)   # seconds since the clock restarted
+        clock_s = t_s + boot[sess]
+    else:
+        clock_s = clock_s - clock_s.min()
+    return DeskSchedule(np.concatenate(d_idx).astype(np.int64),
+                        np.concatenate(t_idx).astype(np.int64), sess, t_s, clock_s)
+
+
 def desk_grid(cohort: Sequence[Wearer] | None = None, seed: int = 0,
               device: DeviceModel | None = None, effects: EffectValues | None = None,
-              progress: bool = False) -> tuple[pd.DataFrame, dict, dict]:
+              progress: bool = False, order: str = "random",
+              distances: Sequence[float] = DESK_DISTANCES_MM) -> tuple[pd.DataFrame, dict, dict]:
     """The desk grid for each wearer of ``cohort`` (default: :func:`default_cohort`).
 
-    Per wearer one session: the screen (plane z = distance, normal (0, 0, −1), centred
-    straight ahead of the nominal eye) at each of the five distances in a random order,
-    the 80 targets in a random order at each; 400 fixations. ``effects`` apply to every
-    wearer (:func:`pupil_gazecorr.sim.effects.apply_effects`).
+    The screen (plane z = distance, normal (0, 0, −1), centred straight ahead of the
+    nominal eye) at each of the five distances, the 80 targets at each; 400 fixations per
+    wearer, recorded in the ``order`` of :func:`desk_schedule` (default ``"random"``: one
+    session, distances and targets in a random order). ``effects`` apply to every wearer
+    (:func:`pupil_gazecorr.sim.effects.apply_effects`); a drift acts over the time since
+    each session's start.
 
     Returns
     -------
@@ -224,28 +304,21 @@ def desk_grid(cohort: Sequence[Wearer] | None = None, seed: int = 0,
     for k, w0 in enumerate(tqdm(cohort, desc="desk grid", unit="wearer", disable=not progress)):
         dev, w = apply_effects(device, w0, effects)
         devices[w.wearer_id], wearers[w.wearer_id] = dev, w
-        order = rng.permutation(len(DESK_DISTANCES_MM))
-        blocks = []
-        t = 0.0
-        for b, di in enumerate(order):
-            dist = DESK_DISTANCES_MM[di]
-            perm = rng.permutation(n_t)
-            if b:
-                t += DESK_MOVE_S
-            ts = t + np.arange(n_t) * DESK_FIXATION_S + rng.uniform(0.0, 0.3, n_t)
-            t = float(ts[-1]) + DESK_FIXATION_S
-            blocks.append((np.full(n_t, dist), perm, ts))
-        dist = np.concatenate([b[0] for b in blocks])
-        idx = np.concatenate([b[1] for b in blocks])
-        t_s = np.concatenate([b[2] for b in blocks])
-        t_s -= t_s.min()           # the session starts with its first fixation
+        sch = desk_schedule(order, rng, n_t, len(distances))
+        dist = np.asarray(distances, dtype=np.float64)[sch.distance_idx]
+        idx, t_s = sch.target_idx, sch.t_s
         targets = np.stack([DESK_CENTRE_XY_MM[0] + uv[idx, 0], DESK_CENTRE_XY_MM[1] + uv[idx, 1],
                             dist], -1)
         normals = np.tile([0.0, 0.0, -1.0], (len(idx), 1))
         px = simulate_gaze_pixels(targets, t_s, dev, w, rng)
         start_ns = EPOCH_NS + k * 3_600_000_000_000   # one wearer an hour
-        tables.append(_table(w.wearer_id, f"desk-{w.wearer_id}",
-                             start_ns + np.round(t_s * 1e9).astype(np.int64), px, targets, normals,
+        if order == "clock_restart":   # each session's clock starts near zero
+            start_ns = 0
+        session = (np.char.add(f"desk-{w.wearer_id}-", (sch.session_idx + 1).astype(str))
+                   if sch.session_idx.max() > 0 else f"desk-{w.wearer_id}")
+        tables.append(_table(w.wearer_id, session,
+                             start_ns + np.round(sch.clock_s * 1e9).astype(np.int64), px,
+                             targets, normals,
                              uv[idx], dist, target_col=cc[idx], target_row=rr[idx],
                              group=w.group))
     fixations = pd.concat(tables, ignore_index=True)
@@ -253,7 +326,7 @@ def desk_grid(cohort: Sequence[Wearer] | None = None, seed: int = 0,
     meta = nominal_meta("desk-grid", screen_mm=list(DESK_SCREEN_MM),
                         grid={"columns": DESK_COLUMNS, "rows": DESK_ROWS,
                               "spacing_mm": list(DESK_SPACING_MM),
-                              "distances_mm": list(DESK_DISTANCES_MM)})
+                              "distances_mm": list(distances)}, order=order)
     return fixations, meta, _truth(devices, wearers, effects, seed, "desk-grid")
 
 
@@ -347,13 +420,16 @@ def robot_grid(seed: int = 0, n: int = ROBOT_N_FIXATIONS, wearer: Wearer | None 
 # --- both, on disk -----------------------------------------------------------------------------
 def simulate_paper(out_dir: str | Path, seed: int = 0, effects: EffectValues | None = None,
                    progress: bool = True, device: DeviceModel | None = None,
-                   cohort: Sequence[Wearer] | None = None) -> dict[str, Path]:
+                   cohort: Sequence[Wearer] | None = None, order: str = "random"
+                   ) -> dict[str, Path]:
     """Simulate the paper's experiment: ``out_dir/robot`` and ``out_dir/desk`` datasets.
 
-    Returns ``{"robot": path, "desk": path}``. ``effects`` apply to both protocols.
+    Returns ``{"robot": path, "desk": path}``. ``effects`` apply to both protocols;
+    ``order`` is the desk grid's recording order (:func:`desk_schedule`).
     """
     out = Path(out_dir)
     robot = robot_grid(seed, effects=effects, device=device, progress=progress)
-    desk = desk_grid(cohort, seed, effects=effects, device=device, progress=progress)
+    desk = desk_grid(cohort, seed, effects=effects, device=device, progress=progress,
+                     order=order)
     return {"robot": write_dataset(out / "robot", *robot[:2], truth=robot[2]),
             "desk": write_dataset(out / "desk", *desk[:2], truth=desk[2])}

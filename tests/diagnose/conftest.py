@@ -1,7 +1,9 @@
 """Fixtures of the diagnose tests: simulated fixation datasets built on sim.model directly.
 
 The desk grid follows the paper's test protocol (fixed fronto-parallel screen, 10 × 8
-targets at 50, 65, 80, 100, 130 cm, one session per wearer, distances in turn); the robot
+targets at 50, 65, 80, 100, 130 cm) in any of ``sim.protocols.DESK_ORDERS`` (random order,
+near to far row by row, one session per distance with gaps, sessions whose clocks
+restart); the robot
 grid follows its training protocol (one wearer, screens anywhere in a 1.5 × 1.2 × 1.5 m box,
 tilted up to 40°). ``extra`` adds an error outside the effect registry to the wearer's
 gaze angles: ``extra(table, gaze_rad) -> delta_rad``.
@@ -20,6 +22,7 @@ from pupil_gazecorr.core.dataset import Dataset
 from pupil_gazecorr.core.geometry import rotation_from_rvec
 from pupil_gazecorr.sim.effects import apply_effects
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, wearer_gaze_angles
+from pupil_gazecorr.sim.protocols import DESK_ORDERS, desk_schedule
 
 DISTANCES_MM = (500.0, 650.0, 800.0, 1000.0, 1300.0)
 SCREEN_MM = (520.0, 320.0)
@@ -52,25 +55,29 @@ def _finish(rows: list[dict], effects, extra, seed: int, camera: CameraModel) ->
 
 def desk_grid(n_wearers: int = 20, effects: dict | None = None, seed: int = 0,
               distances=DISTANCES_MM, extra: Callable | None = None,
-              cols: int = 10, rows: int = 8) -> Dataset:
-    """The desk grid: n_wearers × len(distances) × cols × rows fixations."""
+              cols: int = 10, rows: int = 8, order: str = "random") -> Dataset:
+    """The desk grid: n_wearers × len(distances) × cols × rows fixations, recorded in
+    ``order`` (``sim.protocols.desk_schedule``: random, sequential, sessions,
+    clock_restart). The same seed gives the same wearers whatever the order."""
     rng = np.random.default_rng(seed)
+    order_rng = np.random.default_rng([seed, 7])
     cam = CameraModel.invisible_default()
     u = (np.arange(cols) - (cols - 1) / 2) * SCREEN_MM[0] / cols
     v = (np.arange(rows) - (rows - 1) / 2) * SCREEN_MM[1] / rows
-    uu, vv = (a.ravel() for a in np.meshgrid(u, v))
+    uu, vv = (a.ravel() for a in np.meshgrid(u, v))   # row-major: raster order
     out = []
-    for w in _cohort(rng, n_wearers):
-        t = 2.0
-        for d in distances:
-            for k in rng.permutation(uu.size):
-                out.append({"wearer": w.wearer_id, "session": "s1",
-                            "timestamp_ns": int(t * 1e9), "target_x_mm": 65.0 + uu[k],
-                            "target_y_mm": 5.0 + vv[k], "target_z_mm": d, "normal_x": 0.0,
-                            "normal_y": 0.0, "normal_z": -1.0, "screen_u_mm": uu[k],
-                            "screen_v_mm": vv[k], "distance_mm": d, "_wearer": w, "_t": t})
-                t += float(rng.uniform(1.2, 1.8))
-            t += 30.0
+    for i, w in enumerate(_cohort(rng, n_wearers)):
+        sch = desk_schedule(order, order_rng, uu.size, len(distances))
+        start_ns = 0 if order == "clock_restart" else (i * 3600 + 2) * 10 ** 9
+        ts_ns = start_ns + np.round(sch.clock_s * 1e9).astype(np.int64)
+        for j, k in enumerate(sch.target_idx):
+            d = float(distances[sch.distance_idx[j]])
+            out.append({"wearer": w.wearer_id, "session": f"s{sch.session_idx[j] + 1}",
+                        "timestamp_ns": int(ts_ns[j]), "target_x_mm": 65.0 + uu[k],
+                        "target_y_mm": 5.0 + vv[k], "target_z_mm": d, "normal_x": 0.0,
+                        "normal_y": 0.0, "normal_z": -1.0, "screen_u_mm": uu[k],
+                        "screen_v_mm": vv[k], "distance_mm": d, "_wearer": w,
+                        "_t": float(sch.t_s[j])})
     return _finish(out, effects, extra, seed, cam)
 
 
@@ -125,4 +132,5 @@ def sim():
         robot = staticmethod(robot_grid)
         screen_error = staticmethod(screen_position_error)
         lag_error = staticmethod(gaze_lag_error)
+        orders = DESK_ORDERS
     return _Sim
