@@ -50,6 +50,7 @@ class FixationData:
     covariates : name → (N,) or (N, k) array (distance, eccentricity, screen position, tilt,
         time, previous target, direction per wearer; ``session`` when a wearer has several).
     session_idx : (N,) int, index of the (wearer, session) pair (None: one per wearer).
+    nominal_distance_mm : (N,) the dataset's ``distance_mm`` (the protocol's grouping).
     """
 
     wearer_idx: npt.NDArray[np.int64]
@@ -60,6 +61,7 @@ class FixationData:
     camera: CameraModel
     covariates: dict[str, FloatArray]
     session_idx: npt.NDArray[np.int64] | None = None
+    nominal_distance_mm: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.wearer_idx.shape[0])
@@ -94,14 +96,16 @@ class FixationData:
         if len(np.unique(sess)) > len(wearers):
             # a change of the wearer's offset between sessions (glasses put on again)
             cov["session"] = np.column_stack([codes, sess]).astype(np.float64)
-        return cls(codes, wearers, targets, t_s, measured, cam, cov, sess)
+        return cls(codes, wearers, targets, t_s, measured, cam, cov, sess, ds.distances_mm())
 
     def subset(self, rows: npt.ArrayLike) -> FixationData:
         r = np.asarray(rows)
         return FixationData(self.wearer_idx[r], self.wearers, self.targets_mm[r], self.t_s[r],
                             self.measured[r], self.camera, {k: v[r] for k, v in
                                                             self.covariates.items()},
-                            None if self.session_idx is None else self.session_idx[r])
+                            None if self.session_idx is None else self.session_idx[r],
+                            None if self.nominal_distance_mm is None
+                            else self.nominal_distance_mm[r])
 
 
 def _codes(values: np.ndarray) -> tuple[npt.NDArray[np.int64], tuple[str, ...]]:
@@ -232,9 +236,13 @@ def _undistort(cam: CameraModel, px: FloatArray, start: FloatArray, iters: int =
     k, d = cam.camera_matrix, cam.dist_coefs
     target = np.stack([(px[:, 0] - k[0, 2]) / k[0, 0], (px[:, 1] - k[1, 2]) / k[1, 1]], axis=1)
     xy = start.copy()
-    for _ in range(iters):
+    for i in range(iters):
         radial, tang = _radial_tangential(d, xy)
-        xy = (target - tang) / radial[:, None]
+        new = (target - tang) / radial[:, None]
+        # converged (a contraction: steps shrink geometrically): stop early
+        if i % 4 == 3 and float(np.max(np.abs(new - xy))) < 1e-14:
+            return new
+        xy = new
     return xy
 
 

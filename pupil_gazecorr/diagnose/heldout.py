@@ -62,7 +62,8 @@ def split_groups(data: FixationData, k: int = K, block: int = BLOCK,
     if n == 0:
         return np.zeros(0, np.int64)
     sess = data.session_idx if data.session_idx is not None else data.wearer_idx
-    band = distance_bands(data.covariates["distance"])
+    band = distance_bands(data.nominal_distance_mm if data.nominal_distance_mm is not None
+                          else data.covariates["distance"])
     stratum = np.unique(np.stack([data.wearer_idx, sess, band], 1), axis=0,
                         return_inverse=True)[1].ravel()
     order = np.lexsort((data.t_s, stratum))          # recording order within each stratum
@@ -135,6 +136,8 @@ def confounding(data: FixationData, names: tuple[str, ...] = ("time", "distance"
     cent = {}
     for n in names:
         x = data.covariates.get(n)
+        if n == "distance" and data.nominal_distance_mm is not None:
+            x = data.nominal_distance_mm
         if x is None or x.ndim != 1:
             continue
         m = np.bincount(sess, x) / np.maximum(cnt, 1)

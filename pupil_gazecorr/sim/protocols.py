@@ -269,8 +269,11 @@ def desk_schedule(order: str, rng: np.random.Generator, n_targets: int, n_distan
     sess = np.concatenate(s_idx).astype(np.int64)
     first = np.array([t_s[sess == k].min() for k in range(sess.max() + 1)])
     t_s = t_s - first[sess]              # each session starts with its first fixation
-    if order == "clock_restart":
+    if several:
+        # drawn for both orders, so that `sessions` and `clock_restart` give the same
+        # fixations and differ only in the clock
         boot = rng.uniform(1.0, 30.0, sess.max() + 1)   # seconds since the clock restarted
+    if order == "clock_restart":
         clock_s = t_s + boot[sess]
     else:
         clock_s = clock_s - clock_s.min()

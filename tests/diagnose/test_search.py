@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr.diagnose import search, to_json
+from pupil_gazecorr.diagnose.search import searched_effects
 from pupil_gazecorr.sim.effects import EFFECTS
 
 REQUIRED_KEYS = {"discrepancy", "cause", "parameters", "intervals", "heldout_error_deg",
@@ -60,7 +61,7 @@ def test_single_distance_data_says_what_it_cannot_tell_apart(sim):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(EFFECTS))
+@pytest.mark.parametrize("name", searched_effects())
 def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
     inside = []
     for seed in range(3):
@@ -94,6 +95,8 @@ def test_screen_fixed_error_is_unexplained_along_screen_position(sim):
     assert rep["cause"] is None
     assert rep["unexplained"] is True
     assert rep["unexplained_covariate"] == "screen_position"
+    # extended anyway: the smooth correction over the gaze direction gains on held-out data
+    assert rep["extension"]["kept"] and rep["gain_deg"] > 0
 
 
 @pytest.mark.slow

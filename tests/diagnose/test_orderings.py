@@ -1,0 +1,127 @@
+"""Diagnose on data recorded the way people record it (issue 13).
+
+The same cohorts (same seed: same wearers, same noise draws per fixation order) are
+recorded in each of ``sim.protocols.DESK_ORDERS``: random order; near to far with the
+targets row by row; one session per distance with gaps between sessions; and the same with
+each session's clock restarting. The diagnosis must name the right cause in each, keep its
+false alarms at ≤ 5 % in each, and extend the model (positive held-out gain) where no
+registered effect fits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pupil_gazecorr.diagnose import search, to_json
+from pupil_gazecorr.diagnose.fit import FixationData
+from pupil_gazecorr.diagnose.heldout import K, confounding, split_groups
+from pupil_gazecorr.diagnose.search import searched_effects
+from pupil_gazecorr.sim.effects import EFFECTS
+from pupil_gazecorr.sim.protocols import DESK_ORDERS
+
+FA_DISTANCES = (500.0, 800.0, 1300.0)
+
+
+def _hidden(name: str, seed: int) -> np.ndarray:
+    return EFFECTS[name].sample(np.random.default_rng(1000 + seed))
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_every_fold_spans_every_wearer_session_distance_and_the_whole_session(sim, order):
+    data = FixationData.from_dataset(sim.desk(n_wearers=3, seed=1, order=order))
+    folds = split_groups(data)
+    assert set(folds) == set(range(K))
+    strata = np.stack([data.wearer_idx, data.session_idx, data.nominal_distance_mm], 1)
+    for key in np.unique(strata, axis=0):
+        rows = np.all(strata == key, axis=1)
+        t = data.t_s[rows]
+        for f in range(K):
+            tf = t[folds[rows] == f]
+            # every fold has fixations of this stratum, from its start to its end
+            assert tf.size >= rows.sum() // K - 4
+            span = K * 4 / t.size * np.ptp(t)   # at most one deal of blocks short
+            assert tf.min() - t.min() <= span and t.max() - tf.max() <= span
+    # and every part of the screen
+    uv = data.covariates["screen_position"]
+    for f in range(K):
+        q = uv[folds == f]
+        assert np.ptp(q[:, 0]) == pytest.approx(np.ptp(uv[:, 0]))
+        assert np.ptp(q[:, 1]) == pytest.approx(np.ptp(uv[:, 1]))
+
+
+def test_a_restarting_clock_changes_nothing(sim):
+    # Same wearers, same fixations, same sessions; only each session's clock origin differs.
+    a = to_json(search(sim.desk(n_wearers=4, seed=3, order="sessions",
+                                effects={"drift": [0.12, -0.08]})))
+    b = to_json(search(sim.desk(n_wearers=4, seed=3, order="clock_restart",
+                                effects={"drift": [0.12, -0.08]})))
+    assert a["cause"] == b["cause"] == "drift"
+    assert a["parameters"] == pytest.approx(b["parameters"], rel=1e-9)
+    assert a["gain_deg"] == pytest.approx(b["gain_deg"], rel=1e-9)
+    assert a["data"]["n_sessions"] == b["data"]["n_sessions"] == 4 * 5
+
+
+def test_the_report_says_when_the_order_ties_time_to_distance(sim):
+    seq = to_json(search(sim.desk(n_wearers=3, seed=5, order="sequential")))
+    rnd = to_json(search(sim.desk(n_wearers=3, seed=5, order="random")))
+    assert [c["covariates"] for c in seq["data"]["confounding"]] == [["time", "distance"]]
+    assert seq["data"]["confounding"][0]["correlation"] > 0.9
+    assert rnd["data"]["confounding"] == []
+    data = FixationData.from_dataset(sim.desk(n_wearers=3, seed=5, order="sessions"))
+    assert confounding(data) == []   # one distance per session: nothing to tie
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_quick_drift_and_parallax_are_told_apart_in_every_order(sim, order):
+    # the issue's case: with distances in time order a drift was named eye_position
+    for name, seed in (("drift", 0), ("eye_position", 1)):
+        hidden = _hidden(name, seed)
+        rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,
+                                      effects={name: hidden})))
+        assert rep["cause"] == name, (order, hidden, rep["effects"])
+        assert rep["gain_deg"] > 0 and rep["unexplained"] is False
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_quick_no_false_alarm_on_a_few_null_cohorts(sim, order):
+    for seed in range(2):
+        dg = search(sim.desk(n_wearers=4, seed=500 + seed, distances=FA_DISTANCES, order=order))
+        assert not dg.discrepancy, (order, seed, dg.cause, dg.leftover)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_every_registered_effect_is_found_in_every_order(sim, order):
+    for name in searched_effects():
+        for seed in range(2):
+            hidden = _hidden(name, seed)
+            rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,
+                                          effects={name: hidden})))
+            assert rep["cause"] == name, (order, name, seed, hidden, rep["effects"])
+            assert rep["gain_deg"] > 0, (order, name, seed)
+            assert rep["unexplained"] is False, (order, name, seed,
+                                                 rep["unexplained_covariate"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_false_alarm_rate_is_at_most_five_percent_in_every_order(sim, order):
+    alarms = [search(sim.desk(n_wearers=4, seed=500 + seed, distances=FA_DISTANCES,
+                              order=order)).discrepancy for seed in range(40)]
+    assert np.mean(alarms) <= 0.05, (order, np.flatnonzero(alarms))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_out_of_registry_errors_are_unexplained_and_the_extension_gains(sim, order):
+    for extra, covariate in ((sim.screen_error, "screen_position"),
+                             (sim.lag_error, "previous_target")):
+        rep = to_json(search(sim.desk(n_wearers=6, seed=21, extra=extra, order=order)))
+        assert rep["discrepancy"] and rep["cause"] is None, (order, covariate, rep["cause"])
+        assert rep["unexplained"] and rep["unexplained_covariate"] == covariate, (order,)
+        e = rep["extension"]
+        assert e["kept"] and e["gain_deg"] > 0 and e["p_value"] < 0.025, (order, covariate, e)
+        # the report's gain is the whole extended model's, measured on held-out data
+        assert rep["gain_deg"] == pytest.approx(e["gain_deg"])
+        assert rep["heldout_error_deg"]["extended"] < rep["heldout_error_deg"]["base"]
