@@ -15,8 +15,9 @@ effects). The correction enters linearly to first order, so it is fitted by weig
 least squares on the Jacobian of the forward model (camera-space angles) with respect to
 the field's coefficients, together with a change of every wearer's offset. For each fold
 the final model's fold fit gives the training residuals; the correction fitted to them
-predicts the held-out fold. The candidate with the least held-out error is kept if it
-beats the final model in a one-sided paired t-test at α/2.
+predicts the held-out fold. The simplest candidate within one standard error of the least
+held-out error is chosen, and kept if it beats the final model in a one-sided paired
+t-test at α/2.
 """
 
 from __future__ import annotations
@@ -116,6 +117,24 @@ def _solve(x: FloatArray, y: FloatArray, w: FloatArray) -> FloatArray:
     return np.linalg.solve(a, xw.T @ (y * w))
 
 
+def _one_se_choice(results: dict, cv: dict[str, float], rows: npt.NDArray[np.bool_]) -> str:
+    """The simplest candidate whose held-out error is within one standard error (of the
+    paired difference) of the best one's: a bigger basis must earn its coefficients."""
+    finite = {k: v for k, v in cv.items() if np.isfinite(v)}
+    if not finite:
+        return next(iter(cv))
+    best = min(finite, key=finite.__getitem__)
+    for k in results:                                   # candidates in order of size
+        if k not in finite:
+            continue
+        d = results[k][3][rows] - results[best][3][rows]
+        d = d[np.isfinite(d)]
+        se = float(np.std(d, ddof=1) / np.sqrt(d.size)) if d.size > 1 else 0.0
+        if finite[k] <= finite[best] + se:
+            return k
+    return best
+
+
 def fit_extension(data: FixationData, effect: Effects, values: FloatArray,
                   offsets_deg: FloatArray, residuals: FloatArray, heldout: HeldOut,
                   groups: npt.NDArray[np.int64], weights: FloatArray, rows: npt.NDArray[np.bool_],
@@ -155,7 +174,7 @@ def fit_extension(data: FixationData, effect: Effects, values: FloatArray,
         results[name] = (order, per, x, err)
     cv = {k: float(np.mean(v[3][rows])) if rows.any() else float("nan")
           for k, v in results.items()}
-    best = min(cv, key=lambda k: (np.inf if not np.isfinite(cv[k]) else cv[k]))
+    best = _one_se_choice(results, cv, rows)
     order, per, x, err = results[best]
     d = final_err[rows] - err[rows]
     d = d[np.isfinite(d)]

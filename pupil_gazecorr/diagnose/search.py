@@ -285,6 +285,23 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
             s_final = s_base
             left = [s for s in s_base.values() if s.p < alpha / 2 / max(len(s_base), 1)]
             leftover = min(left, key=lambda s: (s.p, -s.f / s.dof)) if left else leftover
+    if cause and leftover is not None and leftover.covariate == "direction_per_wearer":
+        # Each wearer's own smooth field is left over. Its linear part looks like a gain
+        # (and, with few wearers, like anything that scales the gaze angles): once the
+        # field is allowed for, can the data still tell the cause from the other
+        # confirmed effects? (On the robot grid a hidden implicit depth was named
+        # angular_gain only through the wearer's field.)
+        listed = {a["effect"] for a in alternatives}
+        others = [r for r in confirmed if r.name != cause and r.name not in listed]
+        if others:
+            d_cond = field_conditional_chi2(data, weights, results[cause].full,
+                                            [r.full for r in others])
+            for r, dchi2 in zip(others, d_cond):
+                if dchi2 < CHI2_RESOLVED:
+                    alternatives.append(alternative(
+                        r.name, "indistinguishable", _mean(r.heldout.errors_deg[rows]),
+                        r.full.values, collinearity=collin[cause][r.name], delta_chi2=dchi2,
+                        p_given_covariate=float(stats.chi2.sf(max(dchi2, 0.0), 1))))
     per_wearer, het_p = ({}, None)
     if cause and len(data.wearers) > 1:
         per_wearer, het_p = per_wearer_fits(data, cause, weights, results[cause].full.values)
@@ -300,6 +317,27 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
     return Diagnosis(len(data), len(data.wearers), base, base_ho, results, cause, alternatives,
                      s_base, s_final, leftover, rows, weights, collin, data, per_wearer, het_p,
                      extension, groups, confounding(data))
+
+
+def field_conditional_chi2(data: FixationData, weights: FloatArray, cause: FitResult,
+                           others: list[FitResult]) -> list[float]:
+    """Δχ² of each other fit against the cause's once every wearer's own smooth field
+    (order 2 over the gaze direction, :mod:`.extension`'s basis) is projected out of both
+    residuals. Small: the difference between them was the leftover field."""
+    n, n_w = len(data), len(data.wearers)
+    jac = ext.field_jacobian(data, None, np.zeros(0), np.zeros((n_w, 2)))
+    x = ext._design(jac, data.wearer_idx, n_w, ext.ORDER_COLUMNS[2], True)
+    w = np.tile(weights[data.wearer_idx], 2)
+    xw = x * w[:, None]
+    q, _ = np.linalg.qr(xw)
+
+    def rss(f: FitResult) -> float:
+        y = f.residuals_deg.T.ravel() * w
+        y = np.nan_to_num(y)
+        return float(y @ y - np.sum((q.T @ y) ** 2))
+
+    r0 = rss(cause)
+    return [rss(f) - r0 for f in others]
 
 
 def per_wearer_fits(data: FixationData, effect: str, weights: FloatArray, start: FloatArray

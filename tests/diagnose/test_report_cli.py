@@ -99,3 +99,38 @@ def test_saved_model_drives_gazecorr_simulate(gain_dataset, tmp_path):
     assert truth["effects"] == effects
     # w01 wears no spectacles (gain 1): the diagnosed gain is what the simulation used
     assert truth["wearers"]["w01"]["wearer"]["gain"] == pytest.approx(effects["angular_gain"][0])
+
+
+def test_generic_extension_is_saved_and_drives_gazecorr_simulate(sim, tmp_path, capsys):
+    # A smooth error over the visual field that no registered effect is: diagnose must say
+    # "unexplained", extend the model anyway with a positive held-out gain, and save the
+    # extension so that `gazecorr simulate --model` reproduces it.
+    hidden = np.zeros(10)
+    hidden[[2, 4, 8]] = [0.6, -0.5, 0.5]     # θ: u², v²; φ: uv (degrees at u, v = 1)
+    ds = sim.desk(n_wearers=5, seed=33, effects={"smooth_field": hidden})
+    folder = write_dataset(tmp_path / "ds", ds.fixations, ds.meta)
+    rep_path, model = tmp_path / "rep.json", tmp_path / "model.json"
+    assert main(["diagnose", str(folder), "--json", str(rep_path),
+                 "--save-model", str(model)]) == 0
+    assert "Generic extension: smooth_field" in capsys.readouterr().out
+    rep = json.loads(rep_path.read_text())
+    assert rep["unexplained"] is True
+    e = rep["extension"]
+    assert e["kept"] and e["gain_deg"] > 0.01 and e["p_value"] < 0.025
+    assert rep["heldout_error_deg"]["extended"] < rep["heldout_error_deg"]["base"]
+    _, effects = load_extended_model(model)
+    fitted = np.asarray(effects["smooth_field"])
+    assert np.abs(fitted - hidden).max() < 0.1, fitted.round(3)
+    out = tmp_path / "sim"
+    assert main(["simulate", "--protocol", "desk", "--out", str(out), "--model", str(model),
+                 "--no-progress"]) == 0
+    from pupil_gazecorr.core.dataset import read_truth
+
+    truth = read_truth(out)
+    assert truth["effects"]["smooth_field"] == pytest.approx(effects["smooth_field"])
+    # w01's simulated field is its own plus the diagnosed one
+    field = np.asarray(truth["wearers"]["w01"]["wearer"]["field_deg"]).ravel()
+    from pupil_gazecorr.sim.protocols import default_cohort
+
+    own = np.asarray(default_cohort(0)[0].field_deg).ravel()
+    assert field == pytest.approx(own + fitted)

@@ -134,3 +134,26 @@ def test_paper_cohort_spectacle_gain_per_wearer_and_fields_left_over():
     assert np.mean(spectacles) == pytest.approx(0.95, abs=0.015)
     assert rep["unexplained"] is True
     assert rep["unexplained_covariate"] == "direction_per_wearer"
+
+
+@pytest.mark.slow
+def test_protocol_robot_grid_does_not_pass_a_depth_error_off_as_a_gain():
+    # sim.protocols' Wearer 0 has an own smooth error field; its linear part looks like a
+    # gain, so on the robot grid a hidden implicit depth fits worse than a gain. Once the
+    # field is allowed for, the data cannot tell them apart: the report must say so. The
+    # same grid without the field names the depth (measured: docs/diagnose.md).
+    from pupil_gazecorr.core.dataset import Dataset
+    from pupil_gazecorr.sim import protocols
+
+    eff = {"implicit_depth": [1400.0]}
+    rep = to_json(search(Dataset(None, *protocols.robot_grid(seed=0, effects=eff)[:2])))
+    assert rep["unexplained_covariate"] == "direction_per_wearer"
+    if rep["cause"] != "implicit_depth":
+        alts = {a["effect"]: a for a in rep["alternatives"]}
+        assert alts["implicit_depth"]["reason"] == "indistinguishable", rep["alternatives"]
+        assert alts["implicit_depth"]["delta_chi2"] < 25
+    plain = protocols.robot_wearer(0).replace(field_deg=None)
+    rep = to_json(search(Dataset(None, *protocols.robot_grid(seed=0, effects=eff,
+                                                             wearer=plain)[:2])))
+    assert rep["cause"] == "implicit_depth" and rep["unexplained"] is False
+    assert all(_inside(rep, "implicit_depth", np.array([1400.0]), widen=1.7))
