@@ -324,7 +324,7 @@ def field_conditional_chi2(data: FixationData, weights: FloatArray, cause: FitRe
     """Δχ² of each other fit against the cause's once every wearer's own smooth field
     (order 2 over the gaze direction, :mod:`.extension`'s basis) is projected out of both
     residuals. Small: the difference between them was the leftover field."""
-    n, n_w = len(data), len(data.wearers)
+    n_w = len(data.wearers)
     jac = ext.field_jacobian(data, None, np.zeros(0), np.zeros((n_w, 2)))
     x = ext._design(jac, data.wearer_idx, n_w, ext.ORDER_COLUMNS[2], True)
     w = np.tile(weights[data.wearer_idx], 2)
