@@ -78,14 +78,8 @@ def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
     assert np.mean(inside) >= 2 / 3  # the 95% intervals themselves cover most truths
 
 
-@pytest.mark.slow
-def test_false_alarm_rate_is_at_most_five_percent(sim):
-    # Cheaper inner loop: 4 wearers at three distances (1,280 fixations) per dataset.
-    alarms = []
-    for seed in range(40):
-        dg = search(sim.desk(n_wearers=4, seed=500 + seed, distances=(500.0, 800.0, 1300.0)))
-        alarms.append(dg.discrepancy)
-    assert np.mean(alarms) <= 0.05, np.flatnonzero(alarms)
+# The false-alarm rate over 40 null cohorts is measured per recording order in
+# test_orderings.py (random order included).
 
 
 @pytest.mark.slow
