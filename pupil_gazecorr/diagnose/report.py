@@ -193,9 +193,11 @@ def to_text(rep: Report | dict) -> str:
     for a in rep.get("alternatives") or []:
         name = a.get("effect")
         if a.get("reason") == "partial":
+            frac = a.get("explained_fraction")
+            how = (f"explains {_num(frac, '.0%')} of it" if _num(frac) != "n/a"
+                   else "it could not be told from the withdrawn cause")
             lines.append(f"  {name} improves held-out error but only mimics part of the "
-                         f"structure (explains {_num(a.get('explained_fraction'), '.0%')} "
-                         "of it).")
+                         f"structure ({how}).")
         else:
             lines.append(f"  Cannot be told apart from the cause on these data: {name} "
                          f"(held-out {_num(a.get('heldout_error_deg'), '.3f', '°')}, "

@@ -119,7 +119,7 @@ def test_partial_alternative_without_explained_fraction_renders():
     rep.update(alternatives=[alt], discrepancy=True, unexplained=True,
                unexplained_covariate="screen_position")
     assert "angular_gain improves held-out error" in to_text(rep)
-    assert "explains n/a" in to_text(rep)
+    assert "could not be told from the withdrawn cause" in to_text(rep)
 
 
 def test_clean_turns_nan_into_null_and_numpy_into_python():
