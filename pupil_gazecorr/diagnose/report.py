@@ -67,6 +67,15 @@ def _extension(dg: Diagnosis) -> Extension | None:
                   "cv_error_by_order": e.cv_errors})
 
 
+def _param_names(names: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(parameter, unit) of each effect in turn; a name two effects share is prefixed."""
+    out: list[tuple[str, str]] = []
+    for n in names:
+        for p, u in zip(EFFECTS[n].params, EFFECTS[n].units):
+            out.append((f"{n}.{p}" if any(q == p for q, _ in out) else p, u))
+    return out
+
+
 def to_json(dg: Diagnosis, source: str | None = None) -> Report:
     """The report as a JSON-ready dict of the :class:`~.schema.Report` schema (no NaN:
     every non-finite number is None, i.e. JSON null)."""
@@ -75,12 +84,12 @@ def to_json(dg: Diagnosis, source: str | None = None) -> Report:
     final_err = _mean_rows(dg.final_errors_deg, rows)
     params: dict[str, float | None] = {}
     intervals: dict[str, list[float | None]] = {}
-    if dg.cause:
-        eff = EFFECTS[dg.cause]
-        se = np.sqrt(np.clip(np.diag(dg.final.cov), 0, None))
-        for p, v, s in zip(eff.params, dg.final.values, se):
-            params[p] = _f(v)
-            intervals[p] = [_f(v - Z95 * s), _f(v + Z95 * s)]
+    units: dict[str, str] = {}
+    se = np.sqrt(np.clip(np.diag(dg.final.cov), 0, None)) if dg.cause else np.zeros(0)
+    for (p, unit), v, s in zip(_param_names(dg.causes), dg.final.values, se):
+        params[p] = _f(v)
+        intervals[p] = [_f(v - Z95 * s), _f(v + Z95 * s)]
+        units[p] = unit
     res = dg.base.residuals_deg
     noise = float(np.sqrt(np.nanmean(res ** 2))) if np.isfinite(res).any() else float("nan")
     leftover = dg.leftover
@@ -93,7 +102,8 @@ def to_json(dg: Diagnosis, source: str | None = None) -> Report:
         "explanation": EFFECTS[dg.cause].explanation if dg.cause else None,
         "signature": EFFECTS[dg.cause].signature if dg.cause else None,
         "parameters": params,
-        "units": dict(zip(EFFECTS[dg.cause].params, EFFECTS[dg.cause].units)) if dg.cause else {},
+        "units": units,
+        "also": list(dg.also),
         "intervals": intervals,
         "interval_kind": "Wald 95% (Gauss-Newton covariance, residual-variance scaled)",
         "heldout_error_deg": {"base": base_err, "extended": final_err},
@@ -154,7 +164,9 @@ def to_text(rep: Report | dict) -> str:
              "fixations).", ""]
     cause = rep.get("cause")
     if cause:
-        lines.append(f"Discrepancy: yes. Cause: {cause}.")
+        also = ", ".join(rep.get("also") or [])
+        lines.append(f"Discrepancy: yes. Cause: {cause}." + (f" Also: {also} (the two "
+                                                             "together fit best)." if also else ""))
         lines.append(f"  Why: {rep.get('explanation') or 'n/a'}")
         lines.append(f"  Shows as: {rep.get('signature') or 'n/a'}")
         units = rep.get("units") or {}
@@ -227,7 +239,12 @@ def save_model(path: str | Path, dg: Diagnosis, device: DeviceModel | None = Non
 
     assert dg.data is not None
     dev = device or DeviceModel(camera=dg.data.camera)
-    effects: dict[str, list[float]] = {dg.cause: dg.final.values.tolist()} if dg.cause else {}
+    effects: dict[str, list[float]] = {}
+    i = 0
+    for name in dg.causes:
+        k = len(EFFECTS[name].params)
+        effects[name] = dg.final.values[i:i + k].tolist()
+        i += k
     per_wearer: dict[str, dict[str, list[float]]] = (
         {w: {dg.cause: v} for w, (v, _) in dg.per_wearer.items()}
         if dg.cause and dg.heterogeneity_p is not None and dg.heterogeneity_p < 0.05 else {})

@@ -98,6 +98,7 @@ class Report(TypedDict):
     signature: str | None
     parameters: dict[str, float | None]
     units: dict[str, str]
+    also: list[str]
     intervals: dict[str, list[float | None]]
     interval_kind: str
     heldout_error_deg: dict[str, float | None]
@@ -154,7 +155,7 @@ def clean(obj: Any) -> Any:
 
 _KINDS: dict[str, tuple[type, ...]] = {
     "discrepancy": (bool,), "cause": (str, type(None)), "explanation": (str, type(None)),
-    "signature": (str, type(None)), "parameters": (dict,), "units": (dict,),
+    "signature": (str, type(None)), "parameters": (dict,), "units": (dict,), "also": (list,),
     "intervals": (dict,), "interval_kind": (str,), "heldout_error_deg": (dict,),
     "gain_deg": (float, int, type(None)), "unexplained": (bool,),
     "unexplained_covariate": (str, type(None)), "unexplained_rms_deg": (float, int, type(None)),

@@ -112,6 +112,8 @@ class Diagnosis:
     extension: ext.ExtensionResult | None = None
     groups: npt.NDArray[np.int64] | None = None
     confounding: list[dict] = field(default_factory=list)
+    also: list[str] = field(default_factory=list)
+    pair: tuple[FitResult, HeldOut] | None = None
 
     @property
     def extended(self) -> bool:
@@ -134,11 +136,20 @@ class Diagnosis:
         return self.final.offsets_deg
 
     @property
+    def causes(self) -> tuple[str, ...]:
+        """The cause and any second effect confirmed beside it (empty if none)."""
+        return (self.cause, *self.also) if self.cause else ()
+
+    @property
     def final(self) -> FitResult:
+        if self.cause and self.also and self.pair is not None:
+            return self.pair[0]
         return self.effects[self.cause].full if self.cause else self.base
 
     @property
     def final_heldout(self) -> HeldOut:
+        if self.cause and self.also and self.pair is not None:
+            return self.pair[1]
         return self.effects[self.cause].heldout if self.cause else self.base_heldout
 
     @property
@@ -258,9 +269,29 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
                     r.name, "indistinguishable", _mean(r.heldout.errors_deg[rows]),
                     r.full.values, p_vs_cause=p, collinearity=c, delta_chi2=dchi2))
 
+    # Two registered effects at once (e.g. a drift in a cohort with spectacle wearers): a
+    # single effect that mimics parts of both can beat either alone; the best pair of
+    # confirmed effects is kept if it beats the single cause and each of its members alone.
+    also: list[str] = []
+    pair: tuple[FitResult, HeldOut] | None = None
+    if cause and len(confirmed) >= 2:
+        found = best_pair(data, confirmed, results, groups, weights, rows, a_eff)
+        if found is not None:
+            (primary, second), pair = found
+            cause, also = primary, [second]
+            pr = pair[1].errors_deg
+            alternatives = []
+            for r in confirmed:
+                if r.name in (primary, second):
+                    continue
+                p = _paired_p(r.heldout.errors_deg[rows] - pr[rows], "two-sided")
+                if p >= alpha:
+                    alternatives.append(alternative(
+                        r.name, "indistinguishable", _mean(r.heldout.errors_deg[rows]),
+                        r.full.values, p_vs_cause=p))
     row_w = weights[data.wearer_idx]
     s_base = structure_table(base.residuals_deg, data.wearer_idx, row_w, data.covariates)
-    final = results[cause].full if cause else base
+    final = pair[0] if pair is not None else (results[cause].full if cause else base)
     s_final = (structure_table(final.residuals_deg, data.wearer_idx, row_w, data.covariates)
                if cause else s_base)
     a_cov = alpha / 2 / max(len(s_final), 1)
@@ -279,7 +310,11 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
             alternatives.insert(0, alternative(
                 cause, "partial", _mean(r.heldout.errors_deg[rows]), r.full.values,
                 explained_fraction=explained, p_given_covariate=p_cond, overlap=ov))
-            cause = None
+            for name in also:
+                alternatives.insert(1, alternative(
+                    name, "partial", _mean(results[name].heldout.errors_deg[rows]),
+                    results[name].full.values))
+            cause, also, pair = None, [], None
             for alt in alternatives[1:]:
                 alt["reason"] = "partial"  # it was indistinguishable from a mimic
             s_final = s_base
@@ -292,10 +327,9 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
         # confirmed effects? (On the robot grid a hidden implicit depth was named
         # angular_gain only through the wearer's field.)
         listed = {a["effect"] for a in alternatives}
-        others = [r for r in confirmed if r.name != cause and r.name not in listed]
+        others = [r for r in confirmed if r.name not in (cause, *also) and r.name not in listed]
         if others:
-            d_cond = field_conditional_chi2(data, weights, results[cause].full,
-                                            [r.full for r in others])
+            d_cond = field_conditional_chi2(data, weights, final, [r.full for r in others])
             for r, dchi2 in zip(others, d_cond):
                 if dchi2 < CHI2_RESOLVED:
                     alternatives.append(alternative(
@@ -309,14 +343,53 @@ def search(ds: Dataset | FixationData, effects: list[str] | None = None, alpha: 
     if leftover is not None:
         # No registered effect explains what is left: extend the model anyway, by a smooth
         # correction over the gaze direction, cross-validated on the same folds.
-        fin = results[cause].full if cause else base
-        fin_ho = results[cause].heldout if cause else base_ho
-        extension = ext.fit_extension(data, cause, fin.values, fin.offsets_deg,
+        fin = final if cause else base
+        fin_ho = (pair[1] if pair is not None else results[cause].heldout) if cause else base_ho
+        extension = ext.fit_extension(data, (cause, *also) if cause else None, fin.values,
+                                      fin.offsets_deg,
                                       fin.residuals_deg, fin_ho, groups, weights, rows,
                                       leftover.covariate, alpha)
     return Diagnosis(len(data), len(data.wearers), base, base_ho, results, cause, alternatives,
                      s_base, s_final, leftover, rows, weights, collin, data, per_wearer, het_p,
-                     extension, groups, confounding(data))
+                     extension, groups, confounding(data), also, pair)
+
+
+#: Pairs are tried among this many confirmed effects (those with the best whole-data fits).
+PAIR_TOP = 4
+
+
+def best_pair(data: FixationData, confirmed: list[EffectResult],
+              results: dict[str, EffectResult], groups: npt.NDArray[np.int64],
+              weights: FloatArray, rows: npt.NDArray[np.bool_], a_eff: float
+              ) -> tuple[tuple[str, str], tuple[FitResult, HeldOut]] | None:
+    """The best pair of confirmed effects, if held-out data confirm it.
+
+    Pairs among the :data:`PAIR_TOP` confirmed effects with the best whole-data fits are
+    fitted on all data; the best is cross-fitted and kept if its held-out errors beat the
+    single cause's and each member's alone (one-sided paired t-tests at ``a_eff``). Returns
+    ((primary, second), (fit, heldout)): the primary is the member whose removal costs the
+    pair most (the better single fit).
+    """
+    top = sorted(confirmed, key=lambda r: r.full.cost)[:PAIR_TOP]
+    best: tuple[tuple[str, str], FitResult] | None = None
+    for i, a in enumerate(top):
+        for b in top[i + 1:]:
+            f = fit(data, (a.name, b.name), weights,
+                    start=np.concatenate([a.full.values, b.full.values]))
+            if f.success and (best is None or f.cost < best[1].cost):
+                best = ((a.name, b.name), f)
+    if best is None:
+        return None
+    names, f = best
+    ho = cross_fit(data, names, groups, weights, start=f.values)
+    ok = rows & np.isfinite(ho.errors_deg)
+    cause = confirmed[0].name
+    for m in {cause, *names}:
+        d = results[m].heldout.errors_deg[ok] - ho.errors_deg[ok]
+        if not (d.size and d.mean() > 0 and _paired_p(d, "greater") < a_eff):
+            return None
+    primary, second = sorted(names, key=lambda n: results[n].full.cost)
+    return (primary, second), (f, ho)
 
 
 def field_conditional_chi2(data: FixationData, weights: FloatArray, cause: FitResult,

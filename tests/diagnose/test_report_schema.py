@@ -63,6 +63,7 @@ def reports(draw):
         "explanation": EFFECTS[cause].explanation if cause else None,
         "signature": EFFECTS[cause].signature if cause else None,
         "parameters": params, "units": dict(zip(params, EFFECTS[cause].units)) if cause else {},
+        "also": draw(st.lists(NAMES, max_size=1)) if cause else [],
         "intervals": intervals, "interval_kind": "Wald 95%",
         "heldout_error_deg": {"base": draw(NUM), "extended": draw(NUM)}, "gain_deg": draw(NUM),
         "unexplained": covariate is not None, "unexplained_covariate": covariate,
