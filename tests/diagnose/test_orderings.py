@@ -125,3 +125,23 @@ def test_out_of_registry_errors_are_unexplained_and_the_extension_gains(sim, ord
         # the report's gain is the whole extended model's, measured on held-out data
         assert rep["gain_deg"] == pytest.approx(e["gain_deg"])
         assert rep["heldout_error_deg"]["extended"] < rep["heldout_error_deg"]["base"]
+
+
+@pytest.mark.slow
+def test_paper_cohort_drift_recorded_near_to_far_is_a_drift_beside_the_spectacle_gain():
+    # The issue's user case: sim.protocols' cohort (w11–w20 wear −2 D spectacles, every
+    # wearer has an own error field) recorded near to far, row by row, with a drift.
+    # eye_position alone fits better than drift alone (it mimics part of the drift and part
+    # of the gain); the pair drift + angular_gain beats both on held-out data.
+    from pupil_gazecorr.core.dataset import Dataset
+    from pupil_gazecorr.sim import protocols
+
+    fx, meta, _ = protocols.desk_grid(seed=0, effects={"drift": [0.1, 0.05]},
+                                      order="sequential")
+    rep = to_json(search(Dataset(None, fx, meta)))
+    assert rep["cause"] == "drift" and rep["also"] == ["angular_gain"], rep["alternatives"]
+    assert rep["parameters"]["theta_deg_per_min"] == pytest.approx(0.1, abs=0.01)
+    assert rep["parameters"]["phi_deg_per_min"] == pytest.approx(0.05, abs=0.01)
+    assert 0.96 < rep["parameters"]["gain"] < 0.99      # the cohort's mean spectacle gain
+    assert rep["unexplained_covariate"] == "direction_per_wearer"
+    assert rep["extension"]["kept"] and rep["gain_deg"] > 0
