@@ -10,7 +10,10 @@ Decision rule (α = 0.05 overall, half for the effects, half for the leftover st
    effects;
 3. the cause is the confirmed effect with the largest held-out gain; a confirmed effect
    whose held-out errors a two-sided paired test cannot tell from the cause's, or whose
-   signature on these data is nearly collinear with the cause's, is an *alternative*;
+   signature on these data is nearly collinear with the cause's while the whole-data fits
+   differ by less than Δχ² 25, is an *alternative*; the best pair of confirmed effects
+   replaces the single cause when it beats it and each of its members on held-out data
+   (the second effect is ``also``);
 4. the chosen model's residuals are tested for structure left along each covariate
    (:mod:`.residuals`, Bonferroni over covariates at α/2). If structure remains, the cause
    is withdrawn when it only mimics part of that structure: most of what it changed lies
@@ -20,7 +23,12 @@ Decision rule (α = 0.05 overall, half for the effects, half for the leftover st
    the discrepancy is *unexplained*. A cause that acted elsewhere stays named beside the
    unexplained rest;
 5. the cause is refitted per wearer; Cochran's Q says whether its parameters differ
-   between wearers (e.g. a gain < 1 only for the spectacle wearers).
+   between wearers (e.g. a gain < 1 only for the spectacle wearers);
+6. where structure is left, the model is extended anyway by a smooth correction
+   (:mod:`.extension`), kept if it gains on held-out data.
+
+The split (:mod:`.heldout`) gives every fold every wearer, session, distance and the
+whole of each session, whatever order the data were recorded in.
 """
 
 from __future__ import annotations
