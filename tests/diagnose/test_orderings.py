@@ -145,3 +145,27 @@ def test_paper_cohort_drift_recorded_near_to_far_is_a_drift_beside_the_spectacle
     assert 0.96 < rep["parameters"]["gain"] < 0.99      # the cohort's mean spectacle gain
     assert rep["unexplained_covariate"] == "direction_per_wearer"
     assert rep["extension"]["kept"] and rep["gain_deg"] > 0
+
+
+def test_gazecorr_simulate_records_the_desk_grid_in_the_order_asked(tmp_path):
+    from pupil_gazecorr.cli import main
+    from pupil_gazecorr.core.dataset import read_dataset
+
+    assert main(["simulate", "--protocol", "desk", "--order", "clock_restart", "--out",
+                 str(tmp_path / "d"), "--no-progress"]) == 0
+    ds = read_dataset(tmp_path / "d")
+    fx = ds.fixations
+    assert ds.meta["order"] == "clock_restart"
+    per = fx.groupby(["wearer", "session"])
+    assert per.ngroups == 20 * 5 and (per.size() == 80).all()
+    assert (per["distance_mm"].nunique() == 1).all()            # one distance per session
+    assert fx["timestamp_ns"].max() < 200 * 10 ** 9             # every clock starts near 0
+    w01 = fx[fx["wearer"] == "w01"].sort_values(["session", "timestamp_ns"])
+    assert list(w01.groupby("session")["distance_mm"].first()) == sorted(
+        w01["distance_mm"].unique())                           # near to far
+    first = w01.groupby("session").head(10)
+    assert (first.groupby("session")["target_row"].max() == 0).all()   # raster: row 0 first
+    with pytest.raises(SystemExit) as exc:          # argparse: a one-line usage error
+        main(["simulate", "--protocol", "desk", "--order", "diagonal", "--out",
+              str(tmp_path / "e")])
+    assert exc.value.code == 2
