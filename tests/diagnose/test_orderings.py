@@ -99,6 +99,7 @@ def test_every_registered_effect_is_found_in_every_order(sim, order):
             rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,
                                           effects={name: hidden})))
             assert rep["cause"] == name, (order, name, seed, hidden, rep["effects"])
+            assert rep["also"] == [], (order, name, seed, rep["also"])   # no second effect
             assert rep["gain_deg"] > 0, (order, name, seed)
             assert rep["unexplained"] is False, (order, name, seed,
                                                  rep["unexplained_covariate"])

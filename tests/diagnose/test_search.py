@@ -69,6 +69,7 @@ def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
         hidden = EFFECTS[name].sample(rng)
         rep = to_json(search(sim.desk(n_wearers=10, effects={name: hidden}, seed=seed)))
         assert rep["cause"] == name, (seed, hidden, rep["effects"])
+        assert rep["also"] == [], (seed, hidden, rep["also"])
         assert rep["gain_deg"] > 0, (seed, hidden)
         assert rep["unexplained"] is False, (seed, rep["unexplained_covariate"])
         # every true value within its interval (widened to 99.9%: 3 seeds × params checks)
