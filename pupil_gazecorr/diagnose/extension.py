@@ -92,7 +92,7 @@ def field_jacobian(data: FixationData, effect: Effects, values: FloatArray,
     return jac
 
 
-def _design(jac: FloatArray, wearer_idx: npt.NDArray[np.int64], n_w: int,
+def design(jac: FloatArray, wearer_idx: npt.NDArray[np.int64], n_w: int,
             cols: tuple[int, ...], per_wearer: bool) -> FloatArray:
     """Stacked design (2N, p): field columns, then θ and φ offset changes per wearer."""
     n = jac.shape[0]
@@ -159,7 +159,7 @@ def fit_extension(data: FixationData, effect: Effects, values: FloatArray,
     results = {}
     for name, (order, per) in cands.items():
         cols = ORDER_COLUMNS[order]
-        x = _design(jac, widx, n_w, cols, per)
+        x = design(jac, widx, n_w, cols, per)
         ho = np.full((n, 2), np.nan)
         for f, ff in fold_fits.items():
             tr, te = np.flatnonzero(groups != f), np.flatnonzero(groups == f)

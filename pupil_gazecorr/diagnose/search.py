@@ -407,7 +407,7 @@ def field_conditional_chi2(data: FixationData, weights: FloatArray, cause: FitRe
     residuals. Small: the difference between them was the leftover field."""
     n_w = len(data.wearers)
     jac = ext.field_jacobian(data, None, np.zeros(0), np.zeros((n_w, 2)))
-    x = ext._design(jac, data.wearer_idx, n_w, ext.ORDER_COLUMNS[2], True)
+    x = ext.design(jac, data.wearer_idx, n_w, ext.ORDER_COLUMNS[2], True)
     w = np.tile(weights[data.wearer_idx], 2)
     xw = x * w[:, None]
     q, _ = np.linalg.qr(xw)
