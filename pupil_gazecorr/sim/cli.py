@@ -20,7 +20,7 @@ from ..core.errors import FormatError
 from ..core.validate import check_output_dir, int_option
 from .effects import EFFECTS, effects_from_json, parse_effect
 from .model import DeviceModel
-from .protocols import desk_grid, robot_grid, simulate_paper
+from .protocols import DESK_ORDERS, desk_grid, robot_grid, simulate_paper
 
 
 def read_model_effects(path: str | Path) -> dict[str, list[float]]:
@@ -37,6 +37,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="random seed, a non-negative integer (default 0)")
     parser.add_argument("--effect", action="append", default=[], metavar="NAME=V1[,V2…]",
                         help=f"switch an effect on (repeatable); known: {', '.join(EFFECTS)}")
+    parser.add_argument("--order", choices=DESK_ORDERS, default="random",
+                        help="the desk grid's recording order (default random; sequential: "
+                             "near to far, row by row; sessions: one session per distance; "
+                             "clock_restart: as sessions, each clock restarting)")
     parser.add_argument("--model", help="a saved extended model JSON ({'effects': {...}})")
     parser.add_argument("--device", choices=("invisible", "neon"), default="invisible",
                         help="which glasses: their measured geometry and default intrinsics "
@@ -59,14 +63,15 @@ def run(args: argparse.Namespace) -> int:
         check_output_dir(out / sub, "--out")
     device = DeviceModel.for_device(args.device)
     if args.protocol == "paper":
-        paths = simulate_paper(out, args.seed, effects or None, progress=progress, device=device)
+        paths = simulate_paper(out, args.seed, effects or None, progress=progress, device=device,
+                               order=args.order)
     elif args.protocol == "robot":
         fx, meta, truth = robot_grid(args.seed, effects=effects or None, progress=progress,
                                      device=device)
         paths = {"robot": write_dataset(out, fx, meta, truth)}
     else:
         fx, meta, truth = desk_grid(None, args.seed, effects=effects or None, progress=progress,
-                                    device=device)
+                                    device=device, order=args.order)
         paths = {"desk": write_dataset(out, fx, meta, truth)}
     for name, p in paths.items():
         print(f"{name}: {p}")

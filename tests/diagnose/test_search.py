@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pupil_gazecorr.diagnose import search, to_json
+from pupil_gazecorr.diagnose.search import searched_effects
 from pupil_gazecorr.sim.effects import EFFECTS
 
 REQUIRED_KEYS = {"discrepancy", "cause", "parameters", "intervals", "heldout_error_deg",
@@ -73,6 +74,7 @@ def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
         hidden = EFFECTS[name].sample(rng)
         rep = to_json(search(sim.desk(n_wearers=10, effects={name: hidden}, seed=seed)))
         assert rep["cause"] == name, (seed, hidden, rep["effects"])
+        assert rep["also"] == [], (seed, hidden, rep["also"])
         assert rep["gain_deg"] > 0, (seed, hidden)
         assert rep["unexplained"] is False, (seed, rep["unexplained_covariate"])
         # every true value within its interval (widened to 99.9%: 3 seeds × params checks)
@@ -82,14 +84,8 @@ def test_every_registered_effect_is_found_at_realistic_magnitudes(sim, name):
     assert np.mean(inside) >= 2 / 3  # the 95% intervals themselves cover most truths
 
 
-@pytest.mark.slow
-def test_false_alarm_rate_is_at_most_five_percent(sim):
-    # Cheaper inner loop: 4 wearers at three distances (1,280 fixations) per dataset.
-    alarms = []
-    for seed in range(40):
-        dg = search(sim.desk(n_wearers=4, seed=500 + seed, distances=(500.0, 800.0, 1300.0)))
-        alarms.append(dg.discrepancy)
-    assert np.mean(alarms) <= 0.05, np.flatnonzero(alarms)
+# The false-alarm rate over 40 null cohorts is measured per recording order in
+# test_orderings.py (random order included).
 
 
 @pytest.mark.slow
@@ -99,6 +95,8 @@ def test_screen_fixed_error_is_unexplained_along_screen_position(sim):
     assert rep["cause"] is None
     assert rep["unexplained"] is True
     assert rep["unexplained_covariate"] == "screen_position"
+    # extended anyway: the smooth correction over the gaze direction gains on held-out data
+    assert rep["extension"]["kept"] and rep["gain_deg"] > 0
 
 
 @pytest.mark.slow
@@ -136,3 +134,26 @@ def test_paper_cohort_spectacle_gain_per_wearer_and_fields_left_over():
     assert np.mean(spectacles) == pytest.approx(0.95, abs=0.015)
     assert rep["unexplained"] is True
     assert rep["unexplained_covariate"] == "direction_per_wearer"
+
+
+@pytest.mark.slow
+def test_protocol_robot_grid_does_not_pass_a_depth_error_off_as_a_gain():
+    # sim.protocols' Wearer 0 has an own smooth error field; its linear part looks like a
+    # gain, so on the robot grid a hidden implicit depth fits worse than a gain. Once the
+    # field is allowed for, the data cannot tell them apart: the report must say so. The
+    # same grid without the field names the depth (measured: docs/diagnose.md).
+    from pupil_gazecorr.core.dataset import Dataset
+    from pupil_gazecorr.sim import protocols
+
+    eff = {"implicit_depth": [1400.0]}
+    rep = to_json(search(Dataset(None, *protocols.robot_grid(seed=0, effects=eff)[:2])))
+    assert rep["unexplained_covariate"] == "direction_per_wearer"
+    if rep["cause"] != "implicit_depth":
+        alts = {a["effect"]: a for a in rep["alternatives"]}
+        assert alts["implicit_depth"]["reason"] == "indistinguishable", rep["alternatives"]
+        assert alts["implicit_depth"]["delta_chi2"] < 25
+    plain = protocols.robot_wearer(0).replace(field_deg=None)
+    rep = to_json(search(Dataset(None, *protocols.robot_grid(seed=0, effects=eff,
+                                                             wearer=plain)[:2])))
+    assert rep["cause"] == "implicit_depth" and rep["unexplained"] is False
+    assert all(_inside(rep, "implicit_depth", np.array([1400.0]), widen=1.7))

@@ -1,0 +1,172 @@
+"""Diagnose on data recorded the way people record it (issue 13).
+
+The same cohorts (same seed: same wearers, same noise draws per fixation order) are
+recorded in each of ``sim.protocols.DESK_ORDERS``: random order; near to far with the
+targets row by row; one session per distance with gaps between sessions; and the same with
+each session's clock restarting. The diagnosis must name the right cause in each, keep its
+false alarms at ≤ 5 % in each, and extend the model (positive held-out gain) where no
+registered effect fits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pupil_gazecorr.diagnose import search, to_json
+from pupil_gazecorr.diagnose.fit import FixationData
+from pupil_gazecorr.diagnose.heldout import K, confounding, split_groups
+from pupil_gazecorr.diagnose.search import searched_effects
+from pupil_gazecorr.sim.effects import EFFECTS
+from pupil_gazecorr.sim.protocols import DESK_ORDERS
+
+FA_DISTANCES = (500.0, 800.0, 1300.0)
+
+
+def _hidden(name: str, seed: int) -> np.ndarray:
+    return EFFECTS[name].sample(np.random.default_rng(1000 + seed))
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_every_fold_spans_every_wearer_session_distance_and_the_whole_session(sim, order):
+    data = FixationData.from_dataset(sim.desk(n_wearers=3, seed=1, order=order))
+    folds = split_groups(data)
+    assert set(folds) == set(range(K))
+    strata = np.stack([data.wearer_idx, data.session_idx, data.nominal_distance_mm], 1)
+    for key in np.unique(strata, axis=0):
+        rows = np.all(strata == key, axis=1)
+        t = data.t_s[rows]
+        for f in range(K):
+            tf = t[folds[rows] == f]
+            # every fold has fixations of this stratum, from its start to its end
+            assert tf.size >= rows.sum() // K - 4
+            span = K * 4 / t.size * np.ptp(t)   # at most one deal of blocks short
+            assert tf.min() - t.min() <= span and t.max() - tf.max() <= span
+    # and every part of the screen
+    uv = data.covariates["screen_position"]
+    for f in range(K):
+        q = uv[folds == f]
+        assert np.ptp(q[:, 0]) == pytest.approx(np.ptp(uv[:, 0]))
+        assert np.ptp(q[:, 1]) == pytest.approx(np.ptp(uv[:, 1]))
+
+
+def test_a_restarting_clock_changes_nothing(sim):
+    # Same wearers, same fixations, same sessions; only each session's clock origin differs.
+    a = to_json(search(sim.desk(n_wearers=4, seed=3, order="sessions",
+                                effects={"drift": [0.12, -0.08]})))
+    b = to_json(search(sim.desk(n_wearers=4, seed=3, order="clock_restart",
+                                effects={"drift": [0.12, -0.08]})))
+    assert a["cause"] == b["cause"] == "drift"
+    assert a["parameters"] == pytest.approx(b["parameters"], rel=1e-9)
+    assert a["gain_deg"] == pytest.approx(b["gain_deg"], rel=1e-9)
+    assert a["data"]["n_sessions"] == b["data"]["n_sessions"] == 4 * 5
+
+
+def test_the_report_says_when_the_order_ties_time_to_distance(sim):
+    seq = to_json(search(sim.desk(n_wearers=3, seed=5, order="sequential")))
+    rnd = to_json(search(sim.desk(n_wearers=3, seed=5, order="random")))
+    assert [c["covariates"] for c in seq["data"]["confounding"]] == [["time", "distance"]]
+    assert seq["data"]["confounding"][0]["correlation"] > 0.9
+    assert rnd["data"]["confounding"] == []
+    data = FixationData.from_dataset(sim.desk(n_wearers=3, seed=5, order="sessions"))
+    assert confounding(data) == []   # one distance per session: nothing to tie
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_quick_drift_and_parallax_are_told_apart_in_every_order(sim, order):
+    # the issue's case: with distances in time order a drift was named eye_position
+    for name, seed in (("drift", 0), ("eye_position", 1)):
+        hidden = _hidden(name, seed)
+        rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,
+                                      effects={name: hidden})))
+        assert rep["cause"] == name, (order, hidden, rep["effects"])
+        assert rep["gain_deg"] > 0 and rep["unexplained"] is False
+
+
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_quick_no_false_alarm_on_a_few_null_cohorts(sim, order):
+    for seed in range(2):
+        dg = search(sim.desk(n_wearers=4, seed=500 + seed, distances=FA_DISTANCES, order=order))
+        assert not dg.discrepancy, (order, seed, dg.cause, dg.leftover)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_every_registered_effect_is_found_in_every_order(sim, order):
+    for name in searched_effects():
+        for seed in range(2):
+            hidden = _hidden(name, seed)
+            rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,
+                                          effects={name: hidden})))
+            assert rep["cause"] == name, (order, name, seed, hidden, rep["effects"])
+            assert rep["also"] == [], (order, name, seed, rep["also"])   # no second effect
+            assert rep["gain_deg"] > 0, (order, name, seed)
+            assert rep["unexplained"] is False, (order, name, seed,
+                                                 rep["unexplained_covariate"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_false_alarm_rate_is_at_most_five_percent_in_every_order(sim, order):
+    alarms = [search(sim.desk(n_wearers=4, seed=500 + seed, distances=FA_DISTANCES,
+                              order=order)).discrepancy for seed in range(40)]
+    assert np.mean(alarms) <= 0.05, (order, np.flatnonzero(alarms))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", DESK_ORDERS)
+def test_out_of_registry_errors_are_unexplained_and_the_extension_gains(sim, order):
+    for extra, covariate in ((sim.screen_error, "screen_position"),
+                             (sim.lag_error, "previous_target")):
+        rep = to_json(search(sim.desk(n_wearers=6, seed=21, extra=extra, order=order)))
+        assert rep["discrepancy"] and rep["cause"] is None, (order, covariate, rep["cause"])
+        assert rep["unexplained"] and rep["unexplained_covariate"] == covariate, (order,)
+        e = rep["extension"]
+        assert e["kept"] and e["gain_deg"] > 0 and e["p_value"] < 0.025, (order, covariate, e)
+        # the report's gain is the whole extended model's, measured on held-out data
+        assert rep["gain_deg"] == pytest.approx(e["gain_deg"])
+        assert rep["heldout_error_deg"]["extended"] < rep["heldout_error_deg"]["base"]
+
+
+@pytest.mark.slow
+def test_paper_cohort_drift_recorded_near_to_far_is_a_drift_beside_the_spectacle_gain():
+    # The issue's user case: sim.protocols' cohort (w11–w20 wear −2 D spectacles, every
+    # wearer has an own error field) recorded near to far, row by row, with a drift.
+    # eye_position alone fits better than drift alone (it mimics part of the drift and part
+    # of the gain); the pair drift + angular_gain beats both on held-out data.
+    from pupil_gazecorr.core.dataset import Dataset
+    from pupil_gazecorr.sim import protocols
+
+    fx, meta, _ = protocols.desk_grid(seed=0, effects={"drift": [0.1, 0.05]},
+                                      order="sequential")
+    rep = to_json(search(Dataset(None, fx, meta)))
+    assert rep["cause"] == "drift" and rep["also"] == ["angular_gain"], rep["alternatives"]
+    assert rep["parameters"]["theta_deg_per_min"] == pytest.approx(0.1, abs=0.01)
+    assert rep["parameters"]["phi_deg_per_min"] == pytest.approx(0.05, abs=0.01)
+    assert 0.96 < rep["parameters"]["gain"] < 0.99      # the cohort's mean spectacle gain
+    assert rep["unexplained_covariate"] == "direction_per_wearer"
+    assert rep["extension"]["kept"] and rep["gain_deg"] > 0
+
+
+def test_gazecorr_simulate_records_the_desk_grid_in_the_order_asked(tmp_path):
+    from pupil_gazecorr.cli import main
+    from pupil_gazecorr.core.dataset import read_dataset
+
+    assert main(["simulate", "--protocol", "desk", "--order", "clock_restart", "--out",
+                 str(tmp_path / "d"), "--no-progress"]) == 0
+    ds = read_dataset(tmp_path / "d")
+    fx = ds.fixations
+    assert ds.meta["order"] == "clock_restart"
+    per = fx.groupby(["wearer", "session"])
+    assert per.ngroups == 20 * 5 and (per.size() == 80).all()
+    assert (per["distance_mm"].nunique() == 1).all()            # one distance per session
+    assert fx["timestamp_ns"].max() < 200 * 10 ** 9             # every clock starts near 0
+    w01 = fx[fx["wearer"] == "w01"].sort_values(["session", "timestamp_ns"])
+    assert list(w01.groupby("session")["distance_mm"].first()) == sorted(
+        w01["distance_mm"].unique())                           # near to far
+    first = w01.groupby("session").head(10)
+    assert (first.groupby("session")["target_row"].max() == 0).all()   # raster: row 0 first
+    with pytest.raises(SystemExit) as exc:          # argparse: a one-line usage error
+        main(["simulate", "--protocol", "desk", "--order", "diagonal", "--out",
+              str(tmp_path / "e")])
+    assert exc.value.code == 2
