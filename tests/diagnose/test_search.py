@@ -62,7 +62,7 @@ def test_single_distance_data_says_what_it_cannot_tell_apart(sim):
 
 # near_depth acts only nearer than ≈ 1.5 × its 100–250 mm: nothing on a desk grid at
 # 50–130 cm by construction; its recovery is tested on near tables (test_table_fit.py).
-DESK_VISIBLE_EFFECTS = [n for n in EFFECTS if n != "near_depth"]
+DESK_VISIBLE_EFFECTS = [n for n in searched_effects() if n != "near_depth"]
 
 
 @pytest.mark.slow
