@@ -66,6 +66,10 @@ FLOAT_COLUMNS = tuple(c for c in FIXATION_COLUMNS if c not in TEXT_COLUMNS + INT
 NORMAL_COLUMNS = ("normal_x", "normal_y", "normal_z")
 TARGET_COLUMNS = ("target_x_mm", "target_y_mm", "target_z_mm")
 GAZE_COLUMNS = ("gaze_x_px", "gaze_y_px")
+#: Optional columns that, where present, index the target grid (the desk grid's raster):
+#: the evaluation's calibration split reads them, so they are checked like the rest.
+GRID_COLUMNS = ("target_col", "target_row")
+_GRID_MAX = 10_000
 
 #: A normal whose length differs from 1 by more than this is malformed.
 NORMAL_TOLERANCE = 1e-3
@@ -250,6 +254,16 @@ def validate_fixations(raw: pd.DataFrame, where: str = FIXATIONS_FILE) -> pd.Dat
         i = int(_bad_rows(ok)[0])
         raise FormatError(f"{where}: {_row_text(i)}, column 'target_z_mm': the target must be "
                           f"in front of the camera (z > 0), got {out['target_z_mm'].iloc[i]:g}")
+    for c in GRID_COLUMNS:
+        if c not in raw.columns:
+            continue
+        vals = pd.to_numeric(raw[c], errors="coerce").to_numpy(np.float64)
+        ok = np.isfinite(vals) & (vals >= 0) & (vals <= _GRID_MAX) & (vals == np.round(vals))
+        if not ok.all():
+            i = int(_bad_rows(ok)[0])
+            raise FormatError(f"{where}: {_row_text(i)}, column '{c}': {raw[c].iloc[i]!r} is "
+                              f"not a grid index (a whole number 0–{_GRID_MAX})")
+        out[c] = vals.astype(np.int64)
     for c in raw.columns:
         if c not in out.columns:
             out[c] = raw[c].to_numpy()

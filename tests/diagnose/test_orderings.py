@@ -21,6 +21,9 @@ from pupil_gazecorr.sim.effects import EFFECTS
 from pupil_gazecorr.sim.protocols import DESK_ORDERS
 
 FA_DISTANCES = (500.0, 800.0, 1300.0)
+#: near_depth acts only nearer than ≈ 1.5 × its 100–250 mm, so a desk grid (≥ 50 cm) cannot
+#: show it by construction; its recovery is tested on near tables (test_table_fit.py).
+DESK_VISIBLE_EFFECTS = [n for n in searched_effects() if n != "near_depth"]
 
 
 def _hidden(name: str, seed: int) -> np.ndarray:
@@ -93,7 +96,7 @@ def test_quick_no_false_alarm_on_a_few_null_cohorts(sim, order):
 @pytest.mark.slow
 @pytest.mark.parametrize("order", DESK_ORDERS)
 def test_every_registered_effect_is_found_in_every_order(sim, order):
-    for name in searched_effects():
+    for name in DESK_VISIBLE_EFFECTS:
         for seed in range(2):
             hidden = _hidden(name, seed)
             rep = to_json(search(sim.desk(n_wearers=6, seed=seed, order=order,

@@ -17,6 +17,7 @@ import contextlib
 import io
 import json
 import math
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,10 @@ SHARED_EXPORT = ROOT.parent / "shared" / "data" / "pupil-invisible-export"
 PROFILES = {
     "quick": settings(max_examples=10, deadline=None, database=None, derandomize=True,
                       suppress_health_check=list(HealthCheck)),
+    # Derandomized too, so CI is reproducible; GAZECORR_FUZZ_EXPLORE=1 draws fresh examples
+    # (a bug hunt: anything it finds becomes a case in test_cases.py).
     "long": settings(max_examples=120, deadline=None, database=None,
+                     derandomize=os.environ.get("GAZECORR_FUZZ_EXPLORE") != "1",
                      suppress_health_check=list(HealthCheck)),
 }
 

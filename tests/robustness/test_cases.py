@@ -70,6 +70,17 @@ def test_extreme_values_in_a_dataset_are_refused_not_evaluated(fuzz, small_paper
     _error_line(fuzz, ["evaluate", str(bad), "--no-progress"], "row 8 (line 9)", column)
 
 
+@pytest.mark.parametrize("column,value", [("target_col", "nan"), ("target_row", "-1"),
+                                          ("target_col", "2.5")])
+def test_a_grid_index_that_is_no_whole_number_is_one_line(fuzz, small_paper, tmp_path, column,
+                                                          value):
+    """Found by the long fuzz profile: ``target_col`` = nan reached the calibration split."""
+    bad = _copy(small_paper / "desk", tmp_path / "desk")
+    _set_cell(bad, 5, column, value)
+    _error_line(fuzz, ["evaluate", str(bad), "--no-progress"], "row 6 (line 7)", column,
+                "grid index")
+
+
 def test_diagnose_with_a_1e30_coordinate_is_one_line(fuzz, small_paper, tmp_path):
     bad = _copy(small_paper / "desk", tmp_path / "desk")
     _set_cell(bad, 0, "target_y_mm", "1e30")
