@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +28,12 @@ import numpy.typing as npt
 
 from ..core.atomic import atomic_open, write_tied
 from ..core.camera import cloud_azimuth_elevation_deg
-from ..core.errors import FormatError
+from ..core.errors import FormatError, ModelError
 from ..core.geometry import Plane, direction_from_angles
 from ..core.validate import LIMITS, check_number, check_output_dir
 from ..correction.corrector import GazeCorrector, ModelSource
 from ..correction.intrinsics_check import warn_if_other_intrinsics
-from ..correction.profiles import Profile
+from ..correction.profiles import Profile, for_glasses
 from ..correction.records import CORRECTED_STATUSES
 from ..correction.resolve import device_name, resolve_cornn, resolve_layout, resolve_profile
 from ..models.loading import OnnxModel
@@ -165,10 +166,18 @@ def correct_recording(export_dir: str | Path, out_dir: str | Path | None = None,
     if cornn is None:   # the bundled model of the glasses info.json names, never another's
         glasses = device_name(info=export.info)
         cornn = resolve_cornn(None, glasses)
+    try:
+        named = glasses or device_name(info=export.info)
+    except ModelError:
+        named = None
+    prof, profile_note = for_glasses(prof, named)
     corrector = GazeCorrector(export.camera, cornn=cornn, profile=prof, layout=lay,
                               fallback=fallback, fresh_s=fresh_s, max_age_s=max_age_s)
     poses = None
     notes = list(export.notes)
+    if profile_note:
+        warnings.warn(f"pupil_gazecorr: {profile_note}", RuntimeWarning, stacklevel=2)
+        notes.append(profile_note)
     icheck = None
     if prof is not None:  # ρ measured through other intrinsics biases every sample: say so
         icheck = warn_if_other_intrinsics(prof, export.camera)

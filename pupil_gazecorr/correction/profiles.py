@@ -21,7 +21,7 @@ import logging
 import math
 import os
 import re
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -186,6 +186,23 @@ class Profile:
             raise ProfileError(f"{where}: {exc}") from exc
         except (TypeError, ValueError) as exc:
             raise ProfileError(f"{where}: {exc}") from exc
+
+
+def for_glasses(profile: Profile | None, glasses: str | None) -> tuple[Profile | None, str | None]:
+    """The profile as it may be used on ``glasses`` (a ``core.device`` name; None: unknown).
+
+    A wearer's geometry is measured relative to one device's scene camera: on other glasses
+    it would move the eye to the wrong place, so it is left out (ρ alone corrects) and the
+    returned note says so. Otherwise the profile comes back unchanged with no note.
+    """
+    if profile is None or profile.geometry is None or glasses is None \
+            or profile.geometry.device == glasses:
+        return profile, None
+    geo = profile.geometry
+    note = (f"profile {profile.name!r}: its geometry was fitted on {geo.device} glasses, these "
+            f"are {glasses}: the geometry is not applied (ρ alone corrects); run "
+            f"gazecorr-calibrate with these glasses")
+    return replace(profile, geometry=None), note
 
 
 def profile_path(name: str) -> Path:

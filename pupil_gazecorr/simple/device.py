@@ -60,7 +60,7 @@ from ..core.errors import ModelError
 from ..core.geometry import Plane
 from ..correction.corrector import GazeCorrector, ModelSource
 from ..correction.intrinsics_check import IntrinsicsCheck, warn_if_other_intrinsics
-from ..correction.profiles import Profile
+from ..correction.profiles import Profile, for_glasses
 from ..correction.records import CorrectionRecord, CorrectionStatus, raw_record
 from ..correction.resolve import device_name, resolve_camera, resolve_cornn, resolve_layout, resolve_profile
 from ..screen.layout import MarkerLayout
@@ -148,7 +148,7 @@ class Device(_orig.Device):
         model = resolve_cornn(cornn)
         if model is None:   # the bundled model of *this* device, or an error (a status)
             model = resolve_cornn(None, device_name(hardware_version=self.version_glasses))
-        prof = resolve_profile(profile)
+        prof = self._profile_for_glasses(resolve_profile(profile))
         lay = resolve_layout(layout) if (track_screen or layout is not None) else None
         tracker = ScreenTracker(camera, lay, max_age_s=max_age_s, estimator=pose_estimator)
         self._corrector = GazeCorrector(camera, cornn=model, profile=prof,
@@ -158,6 +158,12 @@ class Device(_orig.Device):
         if track_screen:
             self._tracker = tracker
             self._pump = FramePump(super().receive_scene_video_frame, self._submit_frame)
+
+    def _profile_for_glasses(self, prof: Profile | None) -> Profile | None:
+        prof, note = for_glasses(prof, self.glasses)
+        if note:
+            warnings.warn(f"pupil_gazecorr: {note}", RuntimeWarning, stacklevel=4)
+        return prof
 
     def _device_camera(self) -> CameraModel:
         if self.version_glasses == "2":  # Neon: the module's own calibration
@@ -207,6 +213,7 @@ class Device(_orig.Device):
         if self._corrector is None:
             raise RuntimeError(f"correction is disabled ({self.correction_disabled_reason})")
         prof = profile if isinstance(profile, Profile) or profile is None else resolve_profile(profile)
+        prof = self._profile_for_glasses(prof)
         self._corrector = self._corrector.with_profile(prof)
         self._warn_about_profile(prof)
 

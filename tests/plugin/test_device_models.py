@@ -87,6 +87,29 @@ def test_the_drop_in_against_sim_device_neon_uses_the_neon_pair(sim_device_cli, 
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("sim_device_cli", [["--neon"]], indirect=True)
+def test_the_drop_in_on_neon_leaves_out_a_geometry_fitted_on_invisible(sim_device_cli,
+                                                                       config_dir):
+    from pupil_gazecorr.correction import Profile
+    from pupil_gazecorr.correction.geometry import WearerGeometry
+    from pupil_gazecorr.simple import Device
+
+    address, port, _ = sim_device_cli
+    prof = Profile("ann", rho_rad=(0.01, -0.02), method="geometry",
+                   geometry=WearerGeometry.nominal("invisible"))
+    with pytest.warns(RuntimeWarning, match="fitted on invisible glasses, these are neon"):
+        dev = Device(address, port, track_screen=False, profile=prof)
+    try:
+        assert dev.glasses == "neon"
+        assert dev.profile.geometry is None and dev.profile.rho_rad == prof.rho_rad
+        with pytest.warns(RuntimeWarning, match="fitted on invisible glasses"):
+            dev.set_profile(prof)
+        assert dev.profile.geometry is None
+    finally:
+        dev.close()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sim_device_cli", [["--device", "neon"]], indirect=True)
 def test_neon_without_bundled_models_reports_a_status(sim_device_cli, config_dir, tmp_path,
                                                      monkeypatch):
@@ -131,3 +154,39 @@ def test_correct_recording_uses_the_pair_of_the_glasses_info_json_names(invisibl
     with pytest.raises(ModelError, match="no bundled cornn model for neon"):
         correct_recording(src, tmp_path / "c", fallback_distance_mm=600.0, progress=False)
     assert not (tmp_path / "c" / "gaze_corrected.csv").exists()
+
+
+def test_a_geometry_fitted_on_other_glasses_is_not_applied_and_the_summary_says_so(
+        invisible_export, tmp_path):
+    """A wearer's eye position is relative to one device's scene camera: an Invisible
+    profile's geometry on a Neon recording would put the eye in the wrong place."""
+    import json
+    import shutil
+
+    from pupil_gazecorr.cloud.correct import correct_recording
+    from pupil_gazecorr.correction import Profile
+    from pupil_gazecorr.correction.geometry import WearerGeometry
+    from pupil_gazecorr.correction.profiles import for_glasses
+
+    prof = Profile("ann", rho_rad=(0.01, -0.02), method="geometry",
+                   geometry=WearerGeometry.nominal("invisible"))
+    assert for_glasses(prof, "invisible") == (prof, None)
+    assert for_glasses(prof, None) == (prof, None)
+    kept, note = for_glasses(prof, "neon")
+    assert kept.geometry is None and kept.rho_rad == prof.rho_rad and kept.name == "ann"
+    assert "invisible" in note and "neon" in note and prof.geometry is not None
+
+    src = tmp_path / "export"
+    src.mkdir()
+    for name in ("gaze.csv", "world_timestamps.csv", "scene_camera.json", "info.json"):
+        shutil.copy(invisible_export / name, src / name)
+    info = json.loads((src / "info.json").read_text())
+    for k in ("glasses_serial_number", "scene_camera_serial_number"):
+        info.pop(k)
+    info["module_serial_number"] = "578846"        # a Neon export
+    (src / "info.json").write_text(json.dumps(info))
+    with pytest.warns(RuntimeWarning, match="fitted on invisible glasses"):
+        s = correct_recording(src, tmp_path / "out", profile=prof, fallback_distance_mm=600.0,
+                              progress=False)
+    assert s["device"] == "neon" and s["profile"]["geometry"] is None
+    assert any("fitted on invisible glasses" in n for n in s["notes"])
