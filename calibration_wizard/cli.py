@@ -20,11 +20,12 @@ import shutil
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
 
 from pupil_gazecorr.core.atomic import atomic_write_json
-from pupil_gazecorr.core.errors import GazeCorrError
-from pupil_gazecorr.core.validate import finite_option
+from pupil_gazecorr.core.errors import EXPECTED_ERRORS, GazeCorrError, one_line
+from pupil_gazecorr.core.validate import check_output_file, finite_option
 
 from .fixations import StabilityCriteria
 from .plan import (
@@ -297,6 +298,8 @@ def main(argv: list[str] | None = None) -> int:
         from pupil_gazecorr.correction.profiles import profile_path
 
         profile_path(args.wearer)  # a bad wearer name fails now, not after the calibration
+        if args.report:            # and so does a --report that cannot be written
+            check_output_file(args.report, "--report")
         from pupil_gazecorr.models import load_model
 
         load_scene_camera(args)                        # so does a bad --scene-camera
@@ -320,12 +323,18 @@ def main(argv: list[str] | None = None) -> int:
             report = _run_with_progress(session)
         else:
             report = _run_web(args, source, session_dir, resume_screen=screen)
-    except GazeCorrError as exc:
-        print(f"gazecorr-calibrate: error: {exc}", file=sys.stderr)
+    except EXPECTED_ERRORS as exc:   # bad input or a bad environment: one line
+        print(f"gazecorr-calibrate: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted; recorded points are kept in the session journal", file=sys.stderr)
         return 130
+    except Exception:
+        traceback.print_exc()
+        print("gazecorr-calibrate: internal error: this is a bug in pupil-gazecorr, not in your "
+              "input; please report it with the traceback above (recorded points are kept in "
+              "the session journal)", file=sys.stderr)
+        return 1
     finally:
         if source is not None:
             source.close()

@@ -61,24 +61,17 @@ def _one_line_errors(parser: argparse.ArgumentParser) -> None:
 
 
 def _expected() -> tuple[type[BaseException], ...]:
-    """The exceptions that are bad input or a bad environment, not a bug.
+    """The exceptions that are bad input or a bad environment, not a bug
+    (:data:`~.core.errors.EXPECTED_ERRORS`)."""
+    from .core.errors import EXPECTED_ERRORS  # here, not at the top: ``--help`` stays fast
 
-    A ``FormatError`` is also a ``ValueError``; a bare ``ValueError`` from deep inside is a
-    bug (its input should have been checked where it entered) and shows its traceback.
-    """
-    from .core.errors import GazeCorrError  # here, not at the top: ``--help`` stays fast
-
-    return (GazeCorrError, OSError, UnicodeError)
+    return EXPECTED_ERRORS
 
 
 def _message(exc: BaseException) -> str:
-    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
-        where = exc.filename if exc.filename2 is None else f"{exc.filename} → {exc.filename2}"
-        return f"{where}: {exc.strerror}"
-    if isinstance(exc, UnicodeDecodeError):
-        return f"not UTF-8 text (byte {exc.start}): {exc.reason}"
-    text = " ".join(str(exc).split())   # one line, whatever the message held
-    return text or type(exc).__name__
+    from .core.errors import one_line
+
+    return one_line(exc)
 
 
 def run_subcommand(parser: argparse.ArgumentParser, argv: list[str],

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 from pupil_gazecorr.core.errors import FormatError, GazeCorrError
-from pupil_gazecorr.core.validate import check_output_dir, finite_option, int_option
+from pupil_gazecorr.core.validate import check_output_dir, check_output_file, finite_option, int_option
 from pupil_gazecorr.models import BUNDLED_DIR as BUNDLE_DIR
 
 BUNDLE_COMMAND = "gazecorr-train bundle --preset cpu --seed 0"
@@ -179,6 +179,8 @@ def cmd_evaluate(args) -> int:
 
     from . import protocol
 
+    if args.json:                     # before the evaluation, not after it
+        check_output_file(args.json, "--json")
     test, train, truth = resolve_datasets(args.test, args.train)
     models = args.models or BUNDLE_DIR
     methods = {"cornn": protocol.onnx_pair(models / "cornn.onnx", models / "calnn.onnx").method,
@@ -196,6 +198,7 @@ def cmd_physics(args) -> int:
     from .physics_export import export_physics_pair
     from .simdata import load_with_truth
 
+    check_output_dir(args.out, "--out")
     ds, _ = load_with_truth(args.dataset)
     rec = export_physics_pair(ds, args.out)
     print(f"physics pair: E = {rec['geometry']['eye_mm']} mm, Z0 = {rec['geometry']['z0_mm']:.0f}"
@@ -206,6 +209,7 @@ def cmd_physics(args) -> int:
 def cmd_ablate(args) -> int:
     from .ablate import run_ablations
 
+    check_output_dir(args.out, "--out")
     run_ablations(scale=args.scale, device=args.device, out=args.out, only=args.only,
                   progress=not args.no_progress)
     return 0

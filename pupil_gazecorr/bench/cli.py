@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..core.atomic import atomic_write_json
+from ..core.validate import check_output_file
 from .suite import run_bench
 
 
@@ -17,6 +18,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.json_out:                 # before a minute of timing, not after it
+        check_output_file(args.json_out, "--json")
     res = run_bench(args.model, quick=args.quick, pose=not args.no_pose)
     ok = res["meets_target"]
 

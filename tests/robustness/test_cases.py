@@ -159,6 +159,30 @@ def test_train_refuses_a_bad_out_before_training_and_leaves_no_run(small_paper, 
     assert not run.exists()
 
 
+@pytest.mark.parametrize("make_argv", [
+    lambda d, bad: ["evaluate", str(d / "desk"), "--json", str(bad / "r.json")],
+    lambda d, bad: ["physics", str(d / "robot"), "--out", str(bad / "pair")],
+    lambda d, bad: ["ablate", "--out", str(bad / "ablate")],
+])
+def test_training_commands_refuse_an_output_below_a_file_before_the_work(small_paper, tmp_path,
+                                                                         capsys, make_argv):
+    from training.cli import main as train_main
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    rc = train_main(make_argv(small_paper, afile))
+    err = capsys.readouterr().err
+    assert rc == 2 and "not a folder" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_refuses_a_json_below_a_file_before_timing(fuzz, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    res = fuzz.run(main, ["bench", "--json", str(afile / "b.json")])
+    assert res.rc == 2 and "--json" in res.err and "Traceback" not in res.err
+    assert "per sample" not in res.out        # nothing was timed
+
+
 def test_train_on_five_fixations_is_a_clear_error_and_leaves_no_run(small_paper, tmp_path,
                                                                      capsys):
     from pupil_gazecorr.core.dataset import read_dataset, write_dataset

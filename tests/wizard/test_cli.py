@@ -59,6 +59,8 @@ def test_a_resumed_session_keeps_the_screen_it_was_measured_with(quick_config):
     (["--simulate", "--calnn", "/nonexistent/calnn.onnx"], "calnn.onnx"),
     (["--simulate", "--scene-camera", "/nonexistent/scene_camera.json"],
      "/nonexistent/scene_camera.json"),
+    (["--simulate", "--report", "/etc/passwd/report.json"], "--report"),   # before any point
+    (["--simulate", "--report", "/"], "is a folder"),
 ])
 def test_bad_set_ups_get_one_clear_line_and_exit_2(argv, says, capsys):
     assert cli.main(argv) == 2
