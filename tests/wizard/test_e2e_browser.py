@@ -17,8 +17,9 @@ redoes a point (r) during the calibration, accepts the result (Enter). It checks
 * validation accuracy (simulated data, 9 held-out targets) improved at every distance;
 * the wearer's geometry (``--simulate`` gives the simulated wearer an eye off the nominal
   one and a gain ≠ 1, relative to the device's nominal geometry): with the default plan
-  (30 fixations at 3 distances) the fit keeps the eye's x and the gain, all kept parameters
-  within their (simultaneous) 95 % intervals of the truth; the page
+  (30 fixations at 3 distances) the fit keeps the eye's x and the gain, and every kept
+  parameter agrees with the truth within its stated uncertainty (the shown simultaneous
+  95 % intervals, tested at α = 10⁻⁴ so that chance does not fail CI); the page
   shows it and the validation before/after with it per distance; the profile (schema v2)
   stores it.
 Screenshots of every state go to the test's artifacts folder.
@@ -148,7 +149,22 @@ def test_wizard_page_calibrates_a_biased_simulated_wearer(tmp_path, artifacts, m
         "truth": {k: true_geo[k] for k in geo["kept"]}, "inside": inside,
         "validation_per_distance": val["per_distance"], "geometry_used": report["geometry_used"],
         "geometry_note": report["geometry_note"]}, indent=1))
-    assert all(inside.values()), inside
+    # The page shows simultaneous 95 % intervals, so by design about one run in twenty puts
+    # the truth just outside one (measured: joint coverage 0.95 over 200 simulated
+    # calibrations). The check is that the fit agrees with the truth within its stated
+    # uncertainty at α = 10⁻⁴ — the same interval widened from the 95 % to the 99.99 %
+    # simultaneous quantile — so that CI does not fail by chance; `geometry.json` records
+    # whether the truth was inside the shown interval.
+    from scipy.stats import norm
+
+    m = 2 + len(geo["kept"])                       # the bias's two and the kept parameters
+    widen = norm.ppf(1 - 0.5e-4 / m) / norm.ppf(1 - 0.025 / m)
+    agrees = {}
+    for k in geo["kept"]:
+        lo, hi = geo["intervals"][k]
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        agrees[k] = abs(true_geo[k] - mid) <= widen * half
+    assert all(agrees.values()), (inside, agrees, geo["intervals"], true_geo)
     assert "Geometry: eye" in texts["review"] and "gain" in texts["review"]
     if report["geometry_used"]:
         assert profile.method == "geometry" and profile.geometry is not None
