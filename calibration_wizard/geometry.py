@@ -27,15 +27,11 @@ from pupil_gazecorr.correction.geometry_fit import fit_geometry
 VALIDATION_MARGIN_DEG = 0.02
 
 
-def device_name(camera: Any) -> str:
-    """Which glasses the intrinsics belong to (``neon`` for a Neon's own calibration)."""
-    return "neon" if str(getattr(camera, "source", "")).startswith("neon") else "invisible"
-
-
-def fit(cal: dict[str, np.ndarray], camera: Any, device: str | None = None) -> WearerGeometry:
-    """Fit the geometry on the calibration arrays of :meth:`WizardSession._arrays`
-    (relative to ``device``'s nominal geometry; default: from the camera)."""
-    device = device or device_name(camera)
+def fit(cal: dict[str, np.ndarray], camera: Any, device: str | None) -> WearerGeometry:
+    """Fit the geometry on the calibration arrays of :meth:`WizardSession._arrays`, relative
+    to ``device``'s nominal geometry (the source's glasses; None: Pupil Invisible's, as for
+    every device that names none)."""
+    device = device or "invisible"
     targets = from_angular(cal["target"])
     rays = camera.pixels_to_rays(cal["gaze_px"])
     tan = rays[:, :2] / rays[:, 2:3]

@@ -413,7 +413,7 @@ class WizardSession:
         est = rho_mod.calnn_rho(self._calnn, cal["normal"], cal["target"], cal["gaze"],
                                 cal["distance_planned_mm"])
         rho_base = rho_mod.baseline_rho(cal["target"], cal["gaze"])
-        self._geometry = geometry_mod.fit(cal, self.source.camera)
+        self._geometry = geometry_mod.fit(cal, self.source.camera, self.source.glasses)
         return {"geometry": geometry_mod.summary(self._geometry),
                 "rho_rad": {"calnn": [float(x) for x in est.offset],
                             "baseline": [float(x) for x in rho_base]},

@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pupil_gazecorr.core.camera import CameraModel
-from pupil_gazecorr.core.device import NOMINAL_EYE_MM
+from pupil_gazecorr.core.device import NOMINAL_EYE_MM, device_from_hardware_version
 from pupil_gazecorr.core.geometry import rotation_from_rvec
 from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 
@@ -69,6 +69,8 @@ class World(Protocol):
 class Source(Protocol):
     camera: CameraModel
     world: World | None
+    #: the kind of glasses (``core.device`` name), or None where the device names none
+    glasses: str | None
 
     def now(self) -> float: ...
     def read(self, timeout_s: float = 1.0) -> Sample | None: ...
@@ -146,6 +148,7 @@ class ForwardModelSource:
                  seed: int = 0):
         self.device = device or DeviceModel()
         self.camera = self.device.camera
+        self.glasses: str | None = self.device.name
         self.world = SimWorldState(wearer)
         self.rate_hz = rate_hz
         self.pose_noise_mm = pose_noise_mm
@@ -203,6 +206,8 @@ class DeviceSource:
 
         self.device = device
         self.camera = camera
+        # by the realtime API's hardware version, as the bundled models are chosen
+        self.glasses = device_from_hardware_version(str(getattr(device, "version_glasses", "")))
         self.layout = layout
         self.world = world
         self.lost_after_s = lost_after_s

@@ -10,14 +10,16 @@ import numpy as np
 import pytest
 
 from calibration_wizard import cli
-from calibration_wizard.geometry import choose
+from calibration_wizard.geometry import choose, fit
 from calibration_wizard.plan import GEOMETRY_CAL_FRACTIONS, GEOMETRY_VAL_FRACTIONS
 from calibration_wizard.session import WizardSession
-from calibration_wizard.source import ForwardModelSource
-from pupil_gazecorr.core.device import NOMINAL_EYE_MM
+from calibration_wizard.source import DeviceSource, ForwardModelSource
+from pupil_gazecorr.core.camera import CameraModel
+from pupil_gazecorr.core.device import NOMINAL_EYE_MM, device_spec
+from pupil_gazecorr.core.geometry import to_angular
 from pupil_gazecorr.correction.geometry_fit import fit_geometry
 from pupil_gazecorr.correction.profiles import load_profile
-from pupil_gazecorr.sim.model import DeviceModel, Wearer
+from pupil_gazecorr.sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 
 BIAS = (1.5, -0.8)
 OFFSET = (-15.0, 6.0, 0.0)
@@ -80,3 +82,27 @@ def test_a_geometry_that_validates_worse_than_rho_is_not_kept():
     assert keep is None and "validated worse" in why
     keep, why = choose(g, {"after_geometry_deg": 0.3, "after_calnn_deg": 0.31})
     assert keep is g and why is None
+
+
+def test_the_geometry_is_relative_to_the_connected_glasses_not_to_the_intrinsics():
+    """The glasses come from the realtime API's hardware version, as the bundled models do:
+    a Neon with a scene_camera.json of its own is still a Neon."""
+
+    class Glasses:
+        def __init__(self, version):
+            self.version_glasses = version
+
+    cam = CameraModel.invisible_default()          # source: not "neon…"
+    assert DeviceSource(Glasses("2"), cam, None).glasses == "neon"
+    assert DeviceSource(Glasses("1"), cam, None).glasses == "invisible"
+    assert DeviceSource(Glasses("9"), cam, None).glasses is None
+    neon = DeviceModel.for_device("neon", camera=cam)
+    assert ForwardModelSource(Wearer("w"), device=neon).glasses == "neon"
+    rng = np.random.default_rng(0)
+    tg = np.concatenate([np.c_[rng.uniform(-200, 200, (10, 2)), np.full(10, d)]
+                         for d in (500.0, 650.0, 800.0)])
+    cal = {"target": to_angular(tg), "gaze_px": simulate_gaze_pixels(tg, 0.0, neon, Wearer("w")),
+           "normal": np.tile([0.0, 0.0, -1.0], (30, 1)), "distance_planned_mm": tg[:, 2]}
+    g = fit(cal, cam, "neon")
+    assert g.device == "neon" and g.nominal_eye_mm == device_spec("neon").eye_mm
+    assert fit(cal, cam, None).device == "invisible"
