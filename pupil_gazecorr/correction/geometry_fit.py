@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..core.geometry import angular_error_deg, to_angular
 from .geometry import DEFAULT_STAGE, WearerGeometry, forward_tan, invert_to_target, nominal_geometry
 
 FloatArray = npt.NDArray[np.float64]
@@ -104,9 +105,7 @@ def _target_error_deg(p, kept, eye0, z0, targets, gaze_tan, normals) -> FloatArr
     eye, gain, bias = _unpack(p, kept, eye0)
     nq = np.sum(normals * targets, axis=1)
     got = invert_to_target(gaze_tan[:, 0], gaze_tan[:, 1], normals, nq, eye, gain, bias, z0)
-    a = np.stack([np.arctan2(got[:, 0], got[:, 2]), np.arctan2(got[:, 1], got[:, 2])], -1)
-    b = np.stack([np.arctan2(targets[:, 0], targets[:, 2]), np.arctan2(targets[:, 1], targets[:, 2])], -1)
-    return np.degrees(np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]))
+    return angular_error_deg(to_angular(got), to_angular(targets))   # paper Eq. 7
 
 
 def _folds(n: int, k: int, rng: np.random.Generator) -> npt.NDArray[np.intp]:

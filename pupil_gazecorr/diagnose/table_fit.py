@@ -45,6 +45,7 @@ from scipy.optimize import least_squares
 
 from ..core.device import CITATION, FIRST_ESTIMATE_EYE_MM, PRIOR_Z0_MM, device_spec
 from ..core.errors import FormatError
+from ..core.geometry import to_angular
 from ..sim.model import DeviceModel, Wearer, wearer_gaze_angles
 from .tables import AccuracyTable
 
@@ -69,10 +70,7 @@ def predict_offsets(params: dict[str, float], targets_mm: FloatArray) -> FloatAr
                       z0_mm=params["z0_mm"], near_mm=params["near_mm"])
     g = wearer_gaze_angles(targets_mm, 0.0, dev, Wearer(noise_deg=0.0))
     pts = dev.gaze_points(g[:, 0], g[:, 1])
-    seen = np.stack([np.arctan2(pts[:, 0], pts[:, 2]), np.arctan2(pts[:, 1], pts[:, 2])], 1)
-    true = np.stack([np.arctan2(targets_mm[:, 0], targets_mm[:, 2]),
-                     np.arctan2(targets_mm[:, 1], targets_mm[:, 2])], 1)
-    return np.degrees(seen - true)
+    return np.degrees(to_angular(pts)[:, :2] - to_angular(targets_mm)[:, :2])
 
 
 @dataclass
