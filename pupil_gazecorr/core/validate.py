@@ -47,6 +47,8 @@ LIMITS: dict[str, tuple[float, float]] = {
     "image_px": (1.0, 100_000.0),
     # Cloud's azimuth/elevation columns.
     "angle_deg": (-180.0, 180.0),
+    # A wearer's eye in the scene-camera frame: on a head-worn device, within 30 cm of it.
+    "eye_mm": (-300.0, 300.0),
 }
 
 

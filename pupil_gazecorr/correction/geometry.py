@@ -27,7 +27,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core import device as _device
-from ..core.errors import ProfileError
+from ..core.errors import FormatError, ProfileError
+from ..core.validate import LIMITS, check_numbers
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -50,14 +51,14 @@ def nominal_geometry(device: str = "invisible") -> tuple[tuple[float, float, flo
     return tuple(float(v) for v in s.eye_mm), float(s.z0_mm)  # type: ignore[return-value]
 
 
-def _finite(values: Any, n: int, what: str) -> tuple[float, ...]:
+def _numbers(values: Any, n: int, what: str, limit: str | None = None) -> tuple[float, ...]:
+    """``n`` finite numbers in :data:`~..core.validate.LIMITS` ``[limit]`` (the boundary's
+    one check), as a ProfileError."""
     try:
-        t = tuple(float(v) for v in values)
-    except (TypeError, ValueError) as exc:
-        raise ProfileError(f"geometry: {what} must be {n} numbers") from exc
-    if len(t) != n or not all(math.isfinite(v) for v in t):
-        raise ProfileError(f"geometry: {what} must be {n} finite numbers, got {t}")
-    return t
+        return check_numbers(values, f"geometry: {what}", n,
+                             *(LIMITS[limit] if limit else (None, None)))
+    except FormatError as exc:
+        raise ProfileError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -102,11 +103,12 @@ class WearerGeometry:
     fit: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "eye_mm", _finite(self.eye_mm, 3, "eye_mm"))
-        object.__setattr__(self, "nominal_eye_mm", _finite(self.nominal_eye_mm, 3, "nominal_eye_mm"))
-        object.__setattr__(self, "bias_rad", _finite(self.bias_rad, 2, "bias_rad"))
-        (g,) = _finite([self.gain], 1, "gain")
-        (z0,) = _finite([self.z0_mm], 1, "z0_mm")
+        object.__setattr__(self, "eye_mm", _numbers(self.eye_mm, 3, "eye_mm", "eye_mm"))
+        object.__setattr__(self, "nominal_eye_mm",
+                           _numbers(self.nominal_eye_mm, 3, "nominal_eye_mm", "eye_mm"))
+        object.__setattr__(self, "bias_rad", _numbers(self.bias_rad, 2, "bias_rad", "rho_rad"))
+        (g,) = _numbers([self.gain], 1, "gain")
+        (z0,) = _numbers([self.z0_mm], 1, "z0_mm")
         if not 0.5 < g < 2.0:
             raise ProfileError(f"geometry: gain {g} is outside (0.5, 2)")
         if z0 <= 0:

@@ -207,6 +207,9 @@ def test_a_v1_profile_is_migrated_with_a_message_and_nothing_is_dropped(config_d
 @pytest.mark.parametrize("geometry, message", [
     ({"eye_mm": [1, 2], "gain": 1, "bias_rad": [0, 0]}, "eye_mm must be 3"),
     ({"eye_mm": [1, 2, 3], "gain": 7, "bias_rad": [0, 0]}, "gain 7.0 is outside"),
+    ({"eye_mm": [1e30, 2, 3], "gain": 1, "bias_rad": [0, 0]}, r"eye_mm\[0\] is 1e\+30, outside"),
+    ({"eye_mm": [1, 2, 3], "gain": 1, "bias_rad": [0, 1e30]}, r"bias_rad\[1\] is 1e\+30, outside"),
+    ({"eye_mm": [1, 2, "x"], "gain": 1, "bias_rad": [0, 0]}, "must be a number"),
     ({"eye_mm": [1, 2, 3], "gain": 1}, "lacks bias_rad"),
     ({"eye_mm": [1, 2, 3], "gain": 1, "bias_rad": [0, 0], "stage": "magic"}, "stage 'magic'"),
     ({"eye_mm": [1, 2, 3], "gain": 1, "bias_rad": [0, 0], "kept": ["nose"]}, "unknown kept"),
