@@ -22,7 +22,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.atomic import read_json
-from ..core.errors import ModelError
+from ..core.errors import FormatError, ModelError
+from ..core.validate import LIMITS, check_number, check_numbers
 from . import contract as mc
 
 FloatArray = npt.NDArray[np.float64]
@@ -298,13 +299,18 @@ def _check_geometry(g: Any, path: Path) -> None:
 
     if not isinstance(g, dict):
         raise bad("must be a JSON object {device, eye_mm, z0_mm}")
-    eye = g.get("eye_mm")
-    if not (isinstance(eye, list) and len(eye) == 3
-            and all(isinstance(v, (int, float)) and np.isfinite(v) for v in eye)):
-        raise bad(f"eye_mm must be three finite numbers (mm), got {eye!r}")
-    z0 = g.get("z0_mm")
-    if not (isinstance(z0, (int, float)) and np.isfinite(z0) and z0 > 0):
-        raise bad(f"z0_mm must be a positive number (mm), got {z0!r}")
+    eye, z0 = g.get("eye_mm"), g.get("z0_mm")
+    lo, hi = LIMITS["eye_mm"]
+    try:   # the boundary's one check, with its physical ranges
+        check_numbers(eye, "eye_mm", 3, lo, hi)
+    except FormatError:
+        raise bad(f"eye_mm must be three finite numbers (mm) within [{lo:g}, {hi:g}], "
+                  f"got {eye!r}") from None
+    try:
+        check_number(z0, "z0_mm", *LIMITS["distance_mm"])
+    except FormatError:
+        raise bad(f"z0_mm must be a positive number (mm) up to "
+                  f"{LIMITS['distance_mm'][1]:g}, got {z0!r}") from None
     if not isinstance(g.get("device"), str):
         raise bad("needs 'device' (a name such as \"invisible\")")
 
