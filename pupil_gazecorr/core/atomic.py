@@ -143,23 +143,27 @@ def json_default(o: Any) -> Any:
     raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
 
 
-def json_finite(obj: Any) -> Any:
-    """``obj`` with every non-finite float (NaN, ±inf; NumPy's too) replaced by None.
+def json_finite(obj: Any, *, text_keys: bool = False) -> Any:
+    """``obj`` made JSON-ready: every non-finite float (NaN, ±inf; NumPy's too) replaced by
+    None, NumPy arrays and scalars as Python lists and numbers, tuples as lists (and, with
+    ``text_keys``, every mapping key as ``str``).
 
     JSON has no NaN: Python's ``json`` would write the literal ``NaN``, which other readers
     (browsers, ``jq``, strict parsers) refuse. A value that could not be computed is
     written as ``null`` instead.
     """
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: json_finite(v) for k, v in obj.items()}
+        return {(str(k) if text_keys else k): json_finite(v, text_keys=text_keys)
+                for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [json_finite(v) for v in obj]
+        return [json_finite(v, text_keys=text_keys) for v in obj]
     if isinstance(obj, np.ndarray):
         return json_finite(obj.tolist())
-    if isinstance(obj, np.floating):
-        return json_finite(float(obj))
+    if isinstance(obj, (np.bool_, np.integer)):
+        return obj.item()
+    if isinstance(obj, (float, np.floating)):
+        x = float(obj)
+        return x if math.isfinite(x) else None
     return obj
 
 

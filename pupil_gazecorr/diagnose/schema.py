@@ -9,10 +9,11 @@ reason; :func:`check_report` says which schema keys a report lacks or has of a w
 
 from __future__ import annotations
 
-import math
 from typing import Any, Literal, TypedDict
 
 import numpy as np
+
+from ..core.atomic import json_finite
 
 #: Why an effect is listed beside (or instead of) the cause.
 REASONS = ("indistinguishable", "partial")
@@ -136,21 +137,9 @@ def alternative(effect: str, reason: Reason, heldout_error_deg: float | None = N
 
 
 def clean(obj: Any) -> Any:
-    """NumPy → Python, non-finite floats → None, tuples → lists, recursively."""
-    if isinstance(obj, dict):
-        return {str(k): clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [clean(v) for v in obj.tolist()]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    return obj
+    """NumPy → Python, non-finite floats → None, tuples → lists, keys → text, recursively
+    (the JSON writer's own :func:`~pupil_gazecorr.core.atomic.json_finite`)."""
+    return json_finite(obj, text_keys=True)
 
 
 _KINDS: dict[str, tuple[type, ...]] = {
