@@ -136,6 +136,7 @@ def run(kind: str, seed: int, glasses: str, spread: dict | None) -> dict:
                 "within": u["within"], "within_2x": u["within_2x"],
                 "mean_radius_deg": u["mean_radius_deg"], "wearer_correlation": u["wearer_correlation"],
                 "wearer_radius_cv": u.get("wearer_radius_cv", float("nan")),
+                "wearer_correlation_ceiling": u.get("wearer_correlation_ceiling", float("nan")),
                 "per_distance": {k: {"within": v["within"], "within_2x": v["within_2x"],
                                      "mean_radius_deg": v["mean_radius_deg"]}
                                  for k, v in u["per_distance"].items()}}
@@ -151,7 +152,7 @@ def run(kind: str, seed: int, glasses: str, spread: dict | None) -> dict:
 
 def checks(results: list[dict]) -> dict:
     """The acceptance items, each True/False with its number (None: not applicable)."""
-    from pupil_gazecorr.evaluation.metrics import wearer_blind
+    from pupil_gazecorr.evaluation.metrics import wearer_blind, wearer_ceiling
 
     out: dict = {}
     per_wearer = ("geometry+field", "geometry+field+net", "geometry+cornn", "geometry")
@@ -191,9 +192,14 @@ def checks(results: list[dict]) -> dict:
                 twice >= TWICE_MIN, round(twice, 3))
             rho, cv = u["wearer_correlation"], u.get("wearer_radius_cv", float("nan"))
             key = f"{c}: {n}: radius–error correlation across wearers ≥ {CORRELATION_MIN}"
+            ceiling = wearer_ceiling(u)
             if wearer_blind(u):
                 out[key] = (None, f"n/a: the radius does not depend on the wearer (SD/mean "
                                   f"{cv:.3f} across wearers; r = {rho:.2f} is noise)")
+            elif math.isfinite(ceiling) and ceiling < CORRELATION_MIN:
+                out[key] = (None, f"n/a: the wearers' mean errors differ too little beyond "
+                                  f"their fixations' scatter for any radius to reach "
+                                  f"{CORRELATION_MIN} (ceiling {ceiling:.2f}; r = {rho:.2f})")
             else:
                 out[key] = (bool(rho >= CORRELATION_MIN) if math.isfinite(rho) else False,
                             None if not math.isfinite(rho) else round(rho, 3))
@@ -215,7 +221,8 @@ def print_table(r: dict) -> None:
         u = m.get("uncertainty")
         if u:
             line += ("   " + " ".join(f"{100 * u['per_distance'][d]['within']:4.0f}" for d in dists)
-                     + f"   {100 * u['within_2x']:4.0f} {u['wearer_correlation']:5.2f}")
+                     + f"   {100 * u['within_2x']:4.0f} {u['wearer_correlation']:5.2f}"
+                     + f" (≤ {u.get('wearer_correlation_ceiling', float('nan')):.2f})")
         print(line)
     if r["skipped"]:
         print("skipped:", r["skipped"])

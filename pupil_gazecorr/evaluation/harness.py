@@ -91,15 +91,19 @@ def resolve_datasets(path: str | Path, train: str | Path | None = None
                      ) -> tuple[Dataset, Dataset | None, dict | None]:
     """The test dataset, the training dataset and the truth from a folder.
 
-    ``path`` is a dataset folder, or a folder holding ``desk/`` (test) and optionally
-    ``robot/`` (the training wearer's data). ``train`` overrides the training dataset.
+    ``path`` is a folder holding ``desk/`` (test) and optionally ``robot/`` (the training
+    wearer's data), as ``gazecorr simulate --protocol paper`` writes them, or a dataset
+    folder: then a ``robot/`` beside it is the training dataset (``DIR/desk`` finds
+    ``DIR/robot``). ``train`` overrides the training dataset.
     """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such folder")
     test_dir = p / "desk" if (p / "desk").is_dir() and not (p / "fixations.csv").exists() else p
     test = read_dataset(test_dir)
-    train_dir = Path(train) if train else (p / "robot" if (p / "robot").is_dir() else None)
+    beside = [d for d in (test_dir.parent / "robot", p / "robot")
+              if d.is_dir() and d.resolve() != test_dir.resolve()]
+    train_dir = Path(train) if train else (beside[-1] if beside else None)
     train_ds = read_dataset(train_dir) if train_dir else None
     truth = read_truth(test_dir) if has_truth(test_dir) else None
     return test, train_ds, truth

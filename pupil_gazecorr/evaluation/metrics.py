@@ -37,6 +37,30 @@ def summarise(errors: np.ndarray, fixations: pd.DataFrame) -> dict:
 WEARER_CV_MIN = 0.02
 
 
+def wearer_ceiling(u: dict) -> float:
+    """The highest radius–error correlation across wearers that an :func:`uncertainty_stats`
+    result's wearers allow (``wearer_correlation_ceiling``; NaN where not computed)."""
+    return float(u.get("wearer_correlation_ceiling", float("nan")))
+
+
+def _reliability(errors: np.ndarray, wear: np.ndarray) -> float:
+    """How reproducible the wearers' mean errors are: the share of their variance across
+    wearers that their own fixations' scatter does not explain, 1 − mean(SE²) / var(means)
+    (SE of each wearer's mean over their test fixations). Where wearers differ by no more
+    than that scatter it is near 0, and no radius can correlate with the wearers' mean
+    errors by more than its square root (the attenuation ceiling)."""
+    means, se2 = [], []
+    for w in pd.unique(wear):
+        e = errors[wear == w]
+        e = e[np.isfinite(e)]
+        if e.size >= 2:
+            means.append(float(np.mean(e)))
+            se2.append(float(np.var(e, ddof=1)) / e.size)
+    if len(means) < 3 or np.var(means) == 0:
+        return float("nan")
+    return float(1.0 - np.mean(se2) / np.var(means, ddof=1))
+
+
 def wearer_blind(u: dict) -> bool:
     """Whether an :func:`uncertainty_stats` result's radius does not depend on the wearer."""
     cv = u.get("wearer_radius_cv", float("nan"))
@@ -52,7 +76,10 @@ def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.Data
     distance, per wearer), within twice it, the mean radius, and the correlation across
     wearers of the mean radius with the mean error, and how much the mean radius varies
     across wearers (``wearer_radius_cv``, SD / mean: near 0 for a radius that knows nothing
-    of the wearer, whose correlation is then noise).
+    of the wearer, whose correlation is then noise). ``wearer_error_reliability`` says how
+    reproducible the wearers' mean errors themselves are (:func:`_reliability`), and
+    ``wearer_correlation_ceiling`` (its square root) the highest correlation any radius could
+    reach with them: where the wearers' errors differ by chance alone it is near 0.
     """
     from ..correction.uncertainty import COVERAGE
 
@@ -79,4 +106,8 @@ def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.Data
                                  if len(me) > 2 and np.std(mr) > 0 and np.std(me) > 0 else float("nan"))
     out["wearer_radius_cv"] = (float(np.std(mr) / np.mean(mr)) if len(mr) > 1 and np.mean(mr) > 0
                                else float("nan"))
+    rel = _reliability(np.where(ok, errors, np.nan), wear)
+    out["wearer_error_reliability"] = rel
+    out["wearer_correlation_ceiling"] = (float(np.sqrt(max(rel, 0.0))) if np.isfinite(rel)
+                                         else float("nan"))
     return out

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.atomic import atomic_open
-from .metrics import wearer_blind
+from .metrics import wearer_blind, wearer_ceiling
 
 
 def format_table(result: dict) -> str:
@@ -39,7 +39,8 @@ def format_uncertainty(result: dict) -> str:
     """The stated uncertainty against the errors: the fraction of test errors within the
     stated radius (overall and per distance), within twice it, and the correlation across
     wearers of the mean radius with the mean error, "n/a" where the radius does not depend
-    on the wearer ("" when no method states one)."""
+    on the wearer, and that correlation's ceiling set by the wearers' own errors ("" when no
+    method states one)."""
     rows = {n: m["uncertainty"] for n, m in result["methods"].items() if "uncertainty" in m}
     if not rows:
         return ""
@@ -47,17 +48,20 @@ def format_uncertainty(result: dict) -> str:
     dists = list(first["per_distance"])
     cov = first["stated_coverage"]
     head = (f"{'uncertainty':<18}{'within':>8}" + "".join(f"{d + ' mm':>9}" for d in dists)
-            + f"{'2x':>7}{'radius':>8}{'r(wearer)':>10}")
+            + f"{'2x':>7}{'radius':>8}{'r(wearer)':>10}{'ceiling':>9}")
     lines = [f"stated uncertainty: a 2D radius holding {100 * cov:.0f} % of errors; fraction "
              "of test errors within it", head, "-" * len(head)]
     for name, u in rows.items():
         lines.append(f"{name:<18}{100 * u['within']:>7.1f}%"
                      + "".join(f"{100 * u['per_distance'][d]['within']:>8.1f}%" for d in dists)
                      + f"{100 * u['within_2x']:>6.1f}%{u['mean_radius_deg']:>7.2f}°"
-                     + (f"{'n/a':>10}" if wearer_blind(u) else f"{u['wearer_correlation']:>10.2f}"))
+                     + (f"{'n/a':>10}" if wearer_blind(u) else f"{u['wearer_correlation']:>10.2f}")
+                     + f"{wearer_ceiling(u):>9.2f}")
     if any(wearer_blind(u) for u in rows.values()):
         lines.append("n/a: the method's radius is the same for every wearer (no calibration), so "
                      "its correlation with their errors would be noise")
+    lines.append("ceiling: the highest r(wearer) any radius could reach, the square root of how "
+                 "reproducible the wearers' mean errors are (1 - their fixations' scatter / their spread)")
     return "\n".join(lines)
 
 

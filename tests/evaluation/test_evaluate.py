@@ -86,6 +86,25 @@ def test_methods_without_what_they_need_are_skipped_with_the_reason(paper_dir):
     assert res["data"] == "simulated"      # no truth given, but the provenance says simulated
 
 
+def test_the_training_wearer_is_found_beside_the_desk_folder_as_the_docs_call_it(paper_dir,
+                                                                                tmp_path):
+    """``gazecorr evaluate DIR/desk`` (the documented call) finds ``DIR/robot`` as
+    ``gazecorr evaluate DIR`` does; a dataset folder with no robot/ beside it has none, and
+    the robot data evaluated on their own are not their own training data."""
+    import shutil
+
+    from pupil_gazecorr.evaluation import resolve_datasets
+
+    for given in (paper_dir, paper_dir / "desk"):
+        test, train, truth = resolve_datasets(given)
+        assert test.path == paper_dir / "desk" and truth is not None
+        assert train is not None and train.path == paper_dir / "robot"
+    assert resolve_datasets(paper_dir / "robot")[1] is None
+    alone = shutil.copytree(paper_dir / "desk", tmp_path / "desk")
+    assert resolve_datasets(alone)[1] is None
+    assert resolve_datasets(alone, train=paper_dir / "robot")[1].path == paper_dir / "robot"
+
+
 @pytest.mark.parametrize("provenance,label", [
     ({"source": "simulated"}, "simulated"),
     ({"source": "simulated robot"}, "simulated"),   # the collector on the simulated UR5e

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from pupil_gazecorr import evaluation as evaluate
 from pupil_gazecorr import models
 from pupil_gazecorr.evaluation.methods import cornn
 from pupil_gazecorr.sim.model import DeviceModel
+from pupil_gazecorr.sim.protocols import COHORT_FIELD_SD_DEG
 
 
 def test_the_plugin_provides_cornn_and_cornn_calnn_through_the_entry_points():
@@ -66,6 +69,27 @@ def test_a_neon_dataset_is_evaluated_with_neons_models_and_geometry():
                           evaluate.EvalContext(truth=truth))["methods"]
     assert m["cornn+calnn"]["mean_deg"] < m["baseline_wearer"]["mean_deg"]
     assert m["geometry"]["mean_deg"] < 1.3 * m["oracle"]["mean_deg"]
+
+
+@pytest.mark.parametrize("field_sd_deg", [0.0, COHORT_FIELD_SD_DEG],
+                         ids=["the issue's cohort, no error field", "today's, with fields"])
+def test_on_neon_desk_data_the_per_wearer_methods_come_within_a_tenth_of_the_oracle(field_sd_deg):
+    """Issue 19's acceptance on Neon-simulated desk data (wearers' eyes as Neon's measured
+    spread places them): ``cornn+calnn`` ≤ 0.8°, the best per-wearer method ≤ 1.1× the
+    oracle. On the cohort the issue measured (no per-wearer error field) that method is
+    ``geometry``; a wearer with an error field (issue 24) needs ``geometry+field``, which
+    fits it (``geometry`` alone reads 1.2× there, on Invisible data as on Neon's)."""
+    from pupil_gazecorr.core.dataset import Dataset
+    from pupil_gazecorr.sim.protocols import default_cohort, desk_grid
+
+    cohort = default_cohort(seed=0, field_sd_deg=field_sd_deg, device="neon")[::4]
+    fix, meta, truth = desk_grid(cohort, seed=0, device=DeviceModel.for_device("neon"))
+    best = "geometry" if field_sd_deg == 0.0 else "geometry+field"
+    evaluate.discover_methods()
+    m = evaluate.evaluate(Dataset(None, fix, meta), ["oracle", "cornn+calnn", best],
+                          evaluate.EvalContext(truth=truth))["methods"]
+    assert m["cornn+calnn"]["mean_deg"] <= 0.8
+    assert m[best]["mean_deg"] <= 1.1 * m["oracle"]["mean_deg"], (m[best], m["oracle"])
 
 
 def test_a_prior_given_by_a_caller_gets_its_own_corrector_by_content():

@@ -49,6 +49,23 @@ def test_the_evaluation_report_says_not_applicable_for_a_blind_radius():
     text = format_uncertainty({"methods": {"cornn": {"uncertainty": blind},
                                            "geometry": {"uncertainty": seeing}}})
     rows = {line.split()[0]: line for line in text.splitlines()[3:5]}
-    assert rows["cornn"].rstrip().endswith("n/a")
-    assert not rows["geometry"].rstrip().endswith("n/a")
+    assert rows["cornn"].split()[-2] == "n/a"              # r(wearer), then its ceiling
+    assert rows["geometry"].split()[-2] != "n/a"
     assert "same for every wearer" in text
+    assert float(rows["geometry"].split()[-1]) > 0.9 and "ceiling" in text.splitlines()[1]
+
+
+def test_the_correlation_s_ceiling_says_whether_the_wearers_errors_differ_at_all():
+    """The wearers' mean errors must be reproducible for a radius to follow them: where the
+    wearers differ (scales 0.2–0.7°) far beyond their fixations' scatter the ceiling is near
+    1; where they differ by chance alone (one scale for all), it is low and a low
+    correlation says nothing of the radius."""
+    rng = np.random.default_rng(3)
+    fx = _fixations(n_wearers=20)
+    differ = np.repeat(np.linspace(0.2, 0.7, 20), 200)
+    e = np.hypot(*rng.normal(0, 1, (2, len(fx))))
+    u = uncertainty_stats(e * differ, differ * 1.5096, fx)
+    assert u["wearer_error_reliability"] > 0.9 and u["wearer_correlation_ceiling"] > 0.95
+    alike = uncertainty_stats(e * 0.4, np.full(len(fx), 0.6) + rng.normal(0, 0.05, len(fx)), fx)
+    assert alike["wearer_correlation_ceiling"] < 0.6
+    assert abs(alike["wearer_correlation"]) < 0.7
