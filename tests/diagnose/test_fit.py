@@ -120,3 +120,19 @@ def test_the_clustered_covariance_tells_the_spread_a_wearer_level_structure_give
             assert np.mean(se_gn) / spread == pytest.approx(1.0, abs=0.15)
     two = wearer_clustered_cov(x[:120], np.ones(120), g[:120] % 2, np.eye(x.shape[1])[:1])
     assert two.shape == (1, 1) and np.isnan(two).all()              # two wearers: not told
+
+
+def test_the_tilt_covariate_is_the_screens_angle_to_the_cameras_axis(sim):
+    """0° for the desk's fronto-parallel screen; for the robot's tilted screens, the angle
+    between the screen's normal and the camera's optical axis (the screen faces the camera,
+    so the normal points back along −z)."""
+    from pupil_gazecorr.diagnose.fit import FixationData
+
+    desk = FixationData.from_dataset(sim.desk(n_wearers=1, seed=3, distances=(500.0,)))
+    np.testing.assert_allclose(desk.covariates["tilt"], 0.0, atol=1e-6)
+    ds = sim.robot(n=200, seed=3)
+    tilt = FixationData.from_dataset(ds).covariates["tilt"]
+    n = ds.normals()
+    np.testing.assert_allclose(tilt, np.degrees(np.arctan2(np.hypot(n[:, 0], n[:, 1]), -n[:, 2])),
+                               atol=1e-6)
+    assert 1.0 < np.max(tilt) < 90.0
