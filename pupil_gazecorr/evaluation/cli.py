@@ -12,7 +12,7 @@ from ..core.errors import GazeCorrError
 from ..core.validate import check_not_input, check_output_dir, check_output_file
 from ..sim.truth import check_truth
 from .harness import evaluate, resolve_datasets
-from .registry import EvalContext, discover_methods, load_method, register_method
+from .registry import METHODS, EvalContext, discover_methods, load_method, register_method
 from .report import format_table, write_figures
 
 
@@ -35,9 +35,20 @@ def run(args: argparse.Namespace) -> int:
     if args.figures:
         check_output_dir(args.figures, "--figures")
     notes = discover_methods()
-    for spec in args.method:
-        name, fn = load_method(spec)
-        register_method(name, fn)
+    # --method adds to this run only: a later run in the same process (a notebook, a test
+    # calling main() again) must not find, and evaluate by default, another run's methods
+    before = dict(METHODS)
+    try:
+        for spec in args.method:
+            name, fn = load_method(spec)
+            register_method(name, fn)
+        return _run(args, notes)
+    finally:
+        METHODS.clear()
+        METHODS.update(before)
+
+
+def _run(args: argparse.Namespace, notes: list[str]) -> int:
     test, train, truth = resolve_datasets(args.dir, args.train)
     # A report must never land on its own data (--json DS/desk/fixations.csv).
     inputs = [*dataset_files(test.path), *dataset_files(train.path if train else None)]

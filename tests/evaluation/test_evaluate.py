@@ -196,8 +196,10 @@ def test_other_areas_add_methods_by_module_function(paper_dir, tmp_path, monkeyp
     res = json.loads(out.read_text())
     assert res["methods"]["perfect"]["mean_deg"] == pytest.approx(0.0, abs=1e-9)
     assert res["methods"]["shift"]["mean_deg"] == pytest.approx(np.sqrt(2.0), abs=1e-9)
-    METHODS.pop("perfect", None)
-    METHODS.pop("shift", None)
+    # for that run only: the next run in this process neither lists nor evaluates them
+    assert "perfect" not in METHODS and "shift" not in METHODS
+    assert main(["evaluate", str(paper_dir), "--methods", "perfect", "--no-progress"]) == 2
+    assert "unknown method" in capsys.readouterr().err
 
 
 def test_a_method_returning_the_wrong_shape_is_an_error(paper_dir):
