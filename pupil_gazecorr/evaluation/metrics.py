@@ -46,9 +46,11 @@ def wearer_ceiling(u: dict) -> float:
 def _reliability(errors: np.ndarray, wear: np.ndarray) -> float:
     """How reproducible the wearers' mean errors are: the share of their variance across
     wearers that their own fixations' scatter does not explain, 1 − mean(SE²) / var(means)
-    (SE of each wearer's mean over their test fixations). Where wearers differ by no more
-    than that scatter it is near 0, and no radius can correlate with the wearers' mean
-    errors by more than its square root (the attenuation ceiling)."""
+    (SE of each wearer's mean over their test fixations, taken as independent: correlated
+    fixations make it read high, never low). Where wearers differ by no more than that
+    scatter it is near 0 (with 20 wearers, chance alone reads up to ≈ 0.5), and no radius
+    can correlate with the wearers' mean errors by more than its square root (the
+    attenuation ceiling)."""
     means, se2 = [], []
     for w in pd.unique(wear):
         e = errors[wear == w]
@@ -79,7 +81,7 @@ def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.Data
     of the wearer, whose correlation is then noise). ``wearer_error_reliability`` says how
     reproducible the wearers' mean errors themselves are (:func:`_reliability`), and
     ``wearer_correlation_ceiling`` (its square root) the highest correlation any radius could
-    reach with them: where the wearers' errors differ by chance alone it is near 0.
+    reach with them: where the wearers' errors differ by chance alone it is low.
     """
     from ..correction.uncertainty import COVERAGE
 
