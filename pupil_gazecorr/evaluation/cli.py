@@ -64,7 +64,11 @@ def _run(args: argparse.Namespace, notes: list[str]) -> int:
         why = "; ".join(f"{k}: {v}" for k, v in result["skipped"].items())
         raise GazeCorrError(f"no method could be evaluated ({why or 'none chosen'})")
     result["notes"] = notes
+    # which folder the training wearer came from (it may be found beside DIR, not named)
+    result["train"] = str(train.path) if train is not None and train.path else None
     print(format_table(result))
+    if result["train"]:
+        print(f"training wearer (baseline, corpara): {result['train']}", file=sys.stderr)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
     figures: list = []

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from ..core.dataset import Dataset, data_label, has_truth, read_dataset, read_truth
+from ..core.dataset import FIXATIONS_FILE, Dataset, data_label, has_truth, read_dataset, read_truth
 from ..core.errors import GazeCorrError
 from ..core.geometry import angular_error_deg
 from .metrics import summarise, uncertainty_stats
@@ -93,17 +93,24 @@ def resolve_datasets(path: str | Path, train: str | Path | None = None
 
     ``path`` is a folder holding ``desk/`` (test) and optionally ``robot/`` (the training
     wearer's data), as ``gazecorr simulate --protocol paper`` writes them, or a dataset
-    folder: then a ``robot/`` beside it is the training dataset (``DIR/desk`` finds
-    ``DIR/robot``). ``train`` overrides the training dataset.
+    folder: then a dataset ``robot/`` beside it (one holding ``fixations.csv``) is the
+    training dataset (``DIR/desk`` finds ``DIR/robot``). ``train`` overrides the training
+    dataset.
     """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such folder")
-    test_dir = p / "desk" if (p / "desk").is_dir() and not (p / "fixations.csv").exists() else p
+    test_dir = p / "desk" if (p / "desk").is_dir() and not (p / FIXATIONS_FILE).exists() else p
     test = read_dataset(test_dir)
-    beside = [d for d in (test_dir.parent / "robot", p / "robot")
-              if d.is_dir() and d.resolve() != test_dir.resolve()]
-    train_dir = Path(train) if train else (beside[-1] if beside else None)
+    sibling = test_dir.parent / "robot"
+    if train:
+        train_dir: Path | None = Path(train)
+    elif (p / "robot").is_dir():
+        train_dir = p / "robot"
+    elif (sibling / FIXATIONS_FILE).is_file() and sibling.resolve() != test_dir.resolve():
+        train_dir = sibling
+    else:
+        train_dir = None
     train_ds = read_dataset(train_dir) if train_dir else None
     truth = read_truth(test_dir) if has_truth(test_dir) else None
     return test, train_ds, truth

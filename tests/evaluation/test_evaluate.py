@@ -103,6 +103,13 @@ def test_the_training_wearer_is_found_beside_the_desk_folder_as_the_docs_call_it
     alone = shutil.copytree(paper_dir / "desk", tmp_path / "desk")
     assert resolve_datasets(alone)[1] is None
     assert resolve_datasets(alone, train=paper_dir / "robot")[1].path == paper_dir / "robot"
+    (tmp_path / "robot").mkdir()              # a robot/ beside it that holds no dataset
+    assert resolve_datasets(alone)[1] is None
+    # the report says where the training wearer came from
+    out = tmp_path / "r.json"
+    assert main(["evaluate", str(paper_dir / "desk"), "--methods", "baseline", "--json", str(out),
+                 "--no-progress"]) == 0
+    assert json.loads(out.read_text())["train"] == str(paper_dir / "robot")
 
 
 @pytest.mark.parametrize("provenance,label", [

@@ -93,16 +93,15 @@ def test_the_relay_publishes_corrected_gaze_and_events_on_lsl(sim_device, oracle
         assert "publishing" in line, (line, relay.stderr.read() if relay.poll() is not None else "")
         # a real inlet on loopback resolves the stream by its type (and this run's name: a
         # stream of another test beside it must not satisfy `minimum=1` first)
-        found = [s for s in pylsl.resolve_bypred(f"type='Gaze' and name='{prefix}_Gaze'",
-                                                 minimum=1, timeout=15)
-                 if s.name() == f"{prefix}_Gaze"]
+        found = pylsl.resolve_bypred(f"type='Gaze' and name='{prefix}_Gaze'", minimum=1,
+                                     timeout=15)
         assert found, "no Gaze stream of ours resolved"
         info = found[0]
+        assert info.name() == f"{prefix}_Gaze" and info.type() == "Gaze"
         assert info.channel_count() == 9 and info.source_id().endswith("_Gaze")
         gaze_inlet = pylsl.StreamInlet(info, max_buflen=60)
-        events = [s for s in pylsl.resolve_bypred(f"type='Event' and name='{prefix}_Event'",
-                                                  minimum=1, timeout=15)
-                  if s.name() == f"{prefix}_Event"]
+        events = pylsl.resolve_bypred(f"type='Event' and name='{prefix}_Event'", minimum=1,
+                                      timeout=15)
         assert events, "no Event stream of ours resolved"
         event_inlet = pylsl.StreamInlet(events[0])
         gaze_inlet.open_stream(timeout=10)
