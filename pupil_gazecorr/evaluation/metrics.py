@@ -43,24 +43,19 @@ def wearer_ceiling(u: dict) -> float:
     return float(u.get("wearer_correlation_ceiling", float("nan")))
 
 
-def _reliability(errors: np.ndarray, wear: np.ndarray) -> float:
+def _reliability(means: np.ndarray, se2: np.ndarray) -> float:
     """How reproducible the wearers' mean errors are: the share of their variance across
     wearers that their own fixations' scatter does not explain, 1 − mean(SE²) / var(means)
-    (SE of each wearer's mean over their test fixations, taken as independent: correlated
-    fixations make it read high, never low). Where wearers differ by no more than that
-    scatter it is near 0 (with 20 wearers, chance alone reads up to ≈ 0.5), and no radius
-    can correlate with the wearers' mean errors by more than its square root (the
-    attenuation ceiling)."""
-    means, se2 = [], []
-    for w in pd.unique(wear):
-        e = errors[wear == w]
-        e = e[np.isfinite(e)]
-        if e.size >= 2:
-            means.append(float(np.mean(e)))
-            se2.append(float(np.var(e, ddof=1)) / e.size)
-    if len(means) < 3 or np.var(means) == 0:
+    (``se2``: the squared SE of each wearer's mean over their test fixations, taken as
+    independent: correlated fixations make it read high, never low; NaN for a wearer with
+    one). Where wearers differ by no more than that scatter it is near 0 (with 20 wearers,
+    chance alone reads up to ≈ 0.5), and no radius can correlate with the wearers' mean
+    errors by more than its square root (the attenuation ceiling)."""
+    keep = np.isfinite(se2)
+    m, v = means[keep], se2[keep]
+    if m.size < 3 or np.var(m) == 0:
         return float("nan")
-    return float(1.0 - np.mean(se2) / np.var(means, ddof=1))
+    return float(1.0 - np.mean(v) / np.var(m, ddof=1))
 
 
 def wearer_blind(u: dict) -> bool:
@@ -102,13 +97,18 @@ def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.Data
     wear = fixations["wearer"].to_numpy()
     per_w = {str(w): frac(wear == w) for w in pd.unique(wear)}
     out["per_wearer"] = per_w
-    me = [float(np.mean(errors[(wear == w) & ok])) for w in pd.unique(wear) if ((wear == w) & ok).any()]
-    mr = [per_w[str(w)]["mean_radius_deg"] for w in pd.unique(wear) if ((wear == w) & ok).any()]
+    me, mr, se2 = [], [], []   # per wearer with a finite error: mean error, mean radius, SE²
+    for w in pd.unique(wear):
+        ew = errors[(wear == w) & ok]
+        if ew.size:
+            me.append(float(np.mean(ew)))
+            mr.append(per_w[str(w)]["mean_radius_deg"])
+            se2.append(float(np.var(ew, ddof=1)) / ew.size if ew.size > 1 else float("nan"))
     out["wearer_correlation"] = (float(np.corrcoef(me, mr)[0, 1])
                                  if len(me) > 2 and np.std(mr) > 0 and np.std(me) > 0 else float("nan"))
     out["wearer_radius_cv"] = (float(np.std(mr) / np.mean(mr)) if len(mr) > 1 and np.mean(mr) > 0
                                else float("nan"))
-    rel = _reliability(np.where(ok, errors, np.nan), wear)
+    rel = _reliability(np.asarray(me), np.asarray(se2))
     out["wearer_error_reliability"] = rel
     out["wearer_correlation_ceiling"] = (float(np.sqrt(max(rel, 0.0))) if np.isfinite(rel)
                                          else float("nan"))
