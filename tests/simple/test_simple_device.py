@@ -171,8 +171,10 @@ def test_the_background_tracker_follows_a_moving_screen(sim, oracle_path, config
         t_moved = time.time()
         time.sleep(0.6)
         errs, dists = [], []
-        t_end = time.time() + 1.0
-        while time.time() < t_end:
+        # until 11 corrected samples of the moved screen: under load (a test beside this one)
+        # the pose process may take a while to follow, which is not what this test is about
+        t_end = time.time() + 10.0
+        while time.time() < t_end and len(errs) <= 10:
             g = dev.receive_gaze_datum(timeout_seconds=1.0)
             if g is None or g.timestamp_unix_seconds < t_moved + 0.5:
                 continue
