@@ -10,7 +10,8 @@ other 355 tested):
   cohort by the same command once ``default_cohort`` changes);
 - ``field``: the earlier per-wearer geometry benchmark's spread cohort (eyes SD 4 mm per
   axis, gains U(0.95, 1.05), noise 0.35°) with the default cohort's error fields
-  (``--field-sd 0.45``): ``bench_wearer_geometry.geometry_cohort``;
+  (``--field-sd 0.45``): ``bench_wearer_geometry.geometry_cohort``, an Invisible cohort; for
+  other glasses the same spreads on them (``training.cohorts.spread_spec``);
 - ``measured``: eye spreads from measured wearers (default: the registry's
   ``DeviceSpec.wearer_eye_sd_mm``, the walking task's quartiles by diagnose's table fit;
   ``--walking`` runs that fit on another table, ``--spread-report`` reads a diagnose
@@ -92,11 +93,17 @@ def cohort(kind: str, seed: int, glasses: str, spread: dict | None):
         ds, truth = default_cohort_dataset(seed, glasses)
         return ds, truth, (f"default paper cohort (sim.protocols.default_cohort, seed {seed}, "
                            "20 wearers)")
-    if kind == "field":
+    if kind == "field" and glasses == "invisible":
         from bench_wearer_geometry import geometry_cohort
         ds, truth = geometry_cohort("spread", 12, seed, 0.45)
         return ds, truth, ("spread cohort of bench_wearer_geometry (12 wearers, eyes SD 4 mm, "
                            "gains U(0.95, 1.05), noise 0.35°) with error fields SD 0.45°")
+    if kind == "field":   # that benchmark's cohort is Invisible's; the same spreads on these
+        from training.cohorts import spread_spec
+        ds, truth = simulate_cohort(spread_spec(glasses), 12, seed)
+        return ds, truth, (f"the same spreads on {glasses} (training.cohorts.spread_spec: 12 "
+                           "wearers, eyes SD 4 mm, gain SD 0.029, noise 0.35°, error fields "
+                           "SD 0.45°)")
     if kind == "measured":
         spec = measured_spec(spread, glasses)
         ds, truth = simulate_cohort(spec, 20, seed)
@@ -137,7 +144,8 @@ def run(kind: str, seed: int, glasses: str, spread: dict | None) -> dict:
                 "mean_radius_deg": u["mean_radius_deg"], "wearer_correlation": u["wearer_correlation"],
                 "wearer_radius_cv": u.get("wearer_radius_cv", float("nan")),
                 "wearer_correlation_ceiling": u.get("wearer_correlation_ceiling", float("nan")),
-                "per_distance": {k: {"within": v["within"], "within_2x": v["within_2x"],
+                "per_distance": {k: {"within": v["within"], "within_se": v.get("within_se"),
+                                     "within_2x": v["within_2x"],
                                      "mean_radius_deg": v["mean_radius_deg"]}
                                  for k, v in u["per_distance"].items()}}
         out["methods"][name] = row
@@ -184,10 +192,16 @@ def checks(results: list[dict]) -> dict:
             u = m.get("uncertainty")
             if not u:
                 continue
-            dev = max(abs(v["within"] - 0.68) for v in u["per_distance"].values())
+            worst = max(u["per_distance"].values(), key=lambda v: abs(v["within"] - 0.68))
+            dev = abs(worst["within"] - 0.68)
+            se = worst.get("within_se")
             twice = min(v["within_2x"] for v in u["per_distance"].values())
+            # the worst distance's SE with the wearers as the unit (a cohort of 12–20 wearers
+            # moves a radius blind to the wearer by several points): context, not a pass
             out[f"{c}: {n}: within its 68 % radius ±{COVERAGE_TOL:.2f} at every distance"] = (
-                dev <= COVERAGE_TOL, round(dev, 3))
+                dev <= COVERAGE_TOL,
+                round(dev, 3) if se is None or not math.isfinite(se)
+                else f"{dev:.3f} (SE {se:.3f}, wearers as the unit)")
             out[f"{c}: {n}: ≥ {TWICE_MIN:.0%} within twice it at every distance"] = (
                 twice >= TWICE_MIN, round(twice, 3))
             rho, cv = u["wearer_correlation"], u.get("wearer_radius_cv", float("nan"))
@@ -220,7 +234,9 @@ def print_table(r: dict) -> None:
                 + f"  {m.get('ratio_to_oracle', float('nan')):.3f}, {rat.get(dists[0], float('nan')):.3f}")
         u = m.get("uncertainty")
         if u:
-            line += ("   " + " ".join(f"{100 * u['per_distance'][d]['within']:4.0f}" for d in dists)
+            line += ("   " + " ".join(f"{100 * u['per_distance'][d]['within']:3.0f}±"
+                                     f"{100 * (u['per_distance'][d].get('within_se') or 0):<2.0f}"
+                                     for d in dists)
                      + f"   {100 * u['within_2x']:4.0f} {u['wearer_correlation']:5.2f}"
                      + f" (≤ {u.get('wearer_correlation_ceiling', float('nan')):.2f})")
         print(line)

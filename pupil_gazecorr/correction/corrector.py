@@ -497,6 +497,7 @@ class GazeCorrector:
         cond = self._conditioning() if learned is not None else ()
         net = self.uses_net
         ra, rb = self._error.residual_ab
+        rc = self._error.residual_c
         wlo, whi = self._error.w_measured
         base = self._error.covariance_baseline_deg2
         tlo, thi = W_RANGE
@@ -622,7 +623,7 @@ class GazeCorrector:
             # the stated radius (module docstring; correction.uncertainty)
             w = 1000.0 / dist if dist > 0 else thi
             wc = wlo if w < wlo else whi if w > whi else w
-            q2 = ra + rb * wc
+            q2 = ra + (rb + rc * wc) * wc
             if q2 < 0.0:
                 q2 = 0.0
             if has_cov:   # the fit's covariance beyond what q already holds

@@ -9,8 +9,8 @@ the true target lies with probability :data:`COVERAGE` (68 %). It is
 - ``q(w)``: the wearer's own *held-out* error radius at this distance: the 68 % quantile of
   the Eq. 7 errors on fixations the fit did not see (cross-validation, or the wizard's
   validation pass), per distance, as ``q² = a + b·w`` in ``w = 1000 / d`` (d the gaze
-  point's distance, mm), held constant beyond the distances it was measured at
-  (:class:`ErrorModel`);
+  point's distance, mm) — ``a + b·w + c·w²`` for the kinds of :data:`RESIDUAL_DEGREE` —
+  held constant beyond the distances it was measured at (:class:`ErrorModel`);
 - ``J Σ Jᵀ``: the fit's parameter covariance Σ (eye, gain, bias, field) propagated to the
   corrected direction at this gaze direction and distance, tabulated per pixel as
   ``A + B·w + C·w²`` (:func:`variance_tables`); ``V₀`` its mean over the fixations ``q``
@@ -79,6 +79,17 @@ KFactor = tuple[float, float, float] | tuple[tuple[float, float], ...]
 KNOT_MIN_N = 200
 #: Fewest distances for knots: with fewer, a quadratic through them is already exact.
 KNOT_MIN_DISTANCES = 4
+#: The degree in w of ``q²(w)`` per kind (default 1, a line). ``cornn+calnn`` corrects the
+#: wearer by an angular offset ρ alone: a wearer whose eye sits elsewhere than the training
+#: wearer's keeps a parallax error linear in w about the distance ρ was fitted at, so its
+#: square is quadratic in w. A line through it understates the ends of the calibrated range
+#: and overstates its middle; ``k(w)`` then absorbed that shape at the calibration cohort's
+#: eye spread and over-covered other cohorts (79 % at 130 cm on wearers whose eyes spread
+#: by 4 mm, with knots fitted where they spread by 15 mm; docs/plugin.md#uncertainty).
+RESIDUAL_DEGREE = {"cornn+calnn": 2}
+#: The largest ``q²`` (deg²) ``q²(w)`` may take within its measured range: no angular
+#: error exceeds 180°.
+MAX_Q2_DEG2 = 180.0 ** 2
 
 
 def is_knots(k: Any) -> bool:
@@ -171,8 +182,8 @@ class ErrorModel:
         Per distance: the squared :data:`COVERAGE` quantile of the held-out (or
         validation) Eq. 7 errors, their mean square, and how many.
     residual_ab : (a, b)
-        ``q²(w) = a + b·w`` (deg²), fitted to ``per_distance`` (weights n); a NaN ``a``
-        means unknown (the radius is then NaN).
+        ``q²(w) = a + b·w + c·w²`` (deg²), fitted to ``per_distance`` (weights n); a NaN
+        ``a`` means unknown (the radius is then NaN).
     w_measured : (lo, hi)
         The range of w it was measured over; ``q²`` is held constant beyond it.
     covariance_names, covariance : the fit's parameters (``WearerGeometry.parameters``
@@ -186,6 +197,8 @@ class ErrorModel:
         :data:`COVERAGE`.
     source : dict
         How it was measured (fixations, split) and where ``k`` came from.
+    residual_c : float
+        ``c`` of ``q²(w)`` (deg²·m²; 0: a line; :data:`RESIDUAL_DEGREE`).
     """
 
     kind: str
@@ -198,17 +211,28 @@ class ErrorModel:
     k: KFactor | None = None
     coverage: float = COVERAGE
     source: dict = field(default_factory=dict)
+    residual_c: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ProfileError(f"uncertainty: kind {self.kind!r} is not one of {', '.join(KINDS)}")
         a0 = self.residual_ab[0]
-        # NaN: unknown (a model that states no error, e.g. a callable stand-in)
-        a = a0 if isinstance(a0, float) and math.isnan(a0) else _num(a0, "residual a", -1e4, 1e4)
-        b = _num(self.residual_ab[1], "residual b", -1e4, 1e4)
+        # The coefficients of a curve through q² over a narrow range of w (the desk grid's
+        # 0.77–2) can be large; what must be physical is the values it takes there.
+        # NaN a: unknown (a model that states no error, e.g. a callable stand-in)
+        a = a0 if isinstance(a0, float) and math.isnan(a0) else _num(a0, "residual a", -1e9, 1e9)
+        b = _num(self.residual_ab[1], "residual b", -1e9, 1e9)
+        c = _num(self.residual_c, "residual c", -1e9, 1e9)
         lo = _num(self.w_measured[0], "w_measured", 0.0, 1e3)
         hi = _num(self.w_measured[1], "w_measured", lo, 1e3)
+        if math.isfinite(a):
+            span = np.linspace(lo, hi, 33)
+            top = float(np.max(a + (b + c * span) * span))
+            if top > MAX_Q2_DEG2:
+                raise ProfileError(f"uncertainty: q²(w) reaches {top:.4g} deg² within its "
+                                   f"measured range, beyond {MAX_Q2_DEG2:g} (a 180° radius)")
         object.__setattr__(self, "residual_ab", (a, b))
+        object.__setattr__(self, "residual_c", c)
         object.__setattr__(self, "w_measured", (lo, hi))
         object.__setattr__(self, "covariance_baseline_deg2",
                            _num(self.covariance_baseline_deg2, "covariance_baseline_deg2", 0.0, 1e4))
@@ -233,15 +257,18 @@ class ErrorModel:
     def from_errors(cls, kind: str, errors_deg: npt.ArrayLike, distance_mm: npt.ArrayLike, *,
                     covariance_names: Sequence[str] = (), covariance: npt.ArrayLike | None = None,
                     covariance_baseline_deg2: float = 0.0, k: KFactor | None = None,
-                    source: dict | None = None, tolerance: float = 0.05) -> ErrorModel:
+                    source: dict | None = None, tolerance: float = 0.05,
+                    degree: int | None = None) -> ErrorModel:
         """From held-out errors (deg, Eq. 7) and their distances: per distance group
         (distances within ``tolerance`` count as one) the squared :data:`COVERAGE`
-        quantile and the mean square, then ``q² = a + b·w``."""
+        quantile and the mean square, then ``q²(w)`` of ``degree`` (default the kind's,
+        :data:`RESIDUAL_DEGREE`) through them (:func:`fit_residual`)."""
         groups = per_distance_rows(errors_deg, distance_mm, tolerance)
         cov = np.zeros((0, 0)) if covariance is None else np.asarray(covariance, dtype=np.float64)
-        return cls(kind, tuple(groups), fit_residual(groups), _w_range(groups),
+        a, b, c = fit_residual(groups, RESIDUAL_DEGREE.get(kind, 1) if degree is None else degree)
+        return cls(kind, tuple(groups), (a, b), _w_range(groups),
                    tuple(covariance_names), tuple(map(tuple, cov)), covariance_baseline_deg2, k,
-                   COVERAGE, dict(source or {}))
+                   COVERAGE, dict(source or {}), c)
 
     @classmethod
     def from_mean_squares(cls, kind: str, groups: Sequence[tuple[float, float]], *,
@@ -250,7 +277,8 @@ class ErrorModel:
         older profile), each read as a Gaussian's: ``q² = c² · ms``."""
         c2 = radius_factor() ** 2
         rows = tuple((float(d), c2 * float(ms), float(ms), 1) for d, ms in groups)
-        return cls(kind, rows, fit_residual(rows), _w_range(rows), k=k, source=dict(source or {}))
+        a, b, _ = fit_residual(rows)
+        return cls(kind, rows, (a, b), _w_range(rows), k=k, source=dict(source or {}))
 
     @classmethod
     def constant(cls, kind: str, ms_deg2: float, *, k: KFactor | None = None,
@@ -269,7 +297,7 @@ class ErrorModel:
         lo, hi = self.w_measured
         wc = np.clip(np.asarray(w, dtype=np.float64), lo, hi)
         a, b = self.residual_ab
-        return np.maximum(a + b * wc, 0.0)
+        return np.maximum(a + (b + self.residual_c * wc) * wc, 0.0)
 
     def with_k(self, k: KFactor | None, provenance: Any = None) -> ErrorModel:
         src = dict(self.source)
@@ -288,7 +316,10 @@ class ErrorModel:
                 "per_distance": [{"distance_mm": d, "q2_deg2": q2, "radius_deg": math.sqrt(q2),
                                   "ms_deg2": ms, "rms_deg": math.sqrt(ms), "n": n}
                                  for d, q2, ms, n in self.per_distance],
-                "residual_ab_deg2": list(self.residual_ab), "w_measured": list(self.w_measured),
+                # [a, b] for a line (what readers before the w² term read), else [a, b, c]
+                "residual_ab_deg2": (list(self.residual_ab) if self.residual_c == 0.0
+                                     else [*self.residual_ab, self.residual_c]),
+                "w_measured": list(self.w_measured),
                 "covariance_names": list(self.covariance_names),
                 "covariance": [list(r) for r in self.covariance],
                 "covariance_baseline_deg2": self.covariance_baseline_deg2, "source": self.source}
@@ -306,8 +337,9 @@ class ErrorModel:
                          int(r["n"])) for r in d.get("per_distance", []))
             ab = tuple(d["residual_ab_deg2"])
             wm = tuple(d["w_measured"])
-            if len(ab) != 2 or len(wm) != 2:
-                raise ValueError("residual_ab_deg2 and w_measured need two numbers each")
+            if len(ab) not in (2, 3) or len(wm) != 2:
+                raise ValueError("residual_ab_deg2 needs two or three numbers (a, b[, c]) "
+                                 "and w_measured two")
             src = d.get("source", {})
             if not isinstance(src, dict):
                 raise ValueError("source must be a JSON object")
@@ -315,7 +347,8 @@ class ErrorModel:
                        tuple(d.get("covariance_names", ())),
                        tuple(map(tuple, d.get("covariance", ()))),
                        d.get("covariance_baseline_deg2", 0.0), d.get("k"),
-                       float(d.get("coverage", COVERAGE)), src)
+                       float(d.get("coverage", COVERAGE)), src,
+                       ab[2] if len(ab) == 3 else 0.0)
         except ProfileError:
             raise
         except (TypeError, ValueError, KeyError) as exc:
@@ -352,23 +385,28 @@ def _w_range(groups: Sequence[tuple]) -> tuple[float, float]:
     return (min(w), max(w))
 
 
-def fit_residual(groups: Sequence[tuple]) -> tuple[float, float]:
-    """``(a, b)`` of ``q²(w) = a + b·w`` through per-distance rows ``(distance_mm, q²,
-    …, n)`` (weights n); a constant with one group, or where a line would promise less than
-    a quarter of the smallest measured value anywhere in the measured range."""
+def fit_residual(groups: Sequence[tuple], degree: int = 1) -> tuple[float, float, float]:
+    """``(a, b, c)`` of ``q²(w) = a + b·w + c·w²`` through per-distance rows
+    ``(distance_mm, q², …, n)`` (weights n). ``degree`` 2 needs three distances or more and
+    falls back to a line where the curve would promise less than a quarter of the smallest
+    measured value anywhere in the measured range; a line (c = 0) falls back the same way
+    to a constant, as with one group."""
     if not groups:
-        return (0.0, 0.0)
+        return (0.0, 0.0, 0.0)
     w = np.array([1000.0 / g[0] for g in groups])
     q2 = np.array([g[1] for g in groups])
     n = np.array([g[-1] for g in groups], dtype=np.float64)
+    const = (float(np.average(q2, weights=n)), 0.0, 0.0)
     if len(groups) < 2 or np.ptp(w) < 1e-9:
-        return (float(np.average(q2, weights=n)), 0.0)
-    x = np.stack([np.ones_like(w), w], 1) * np.sqrt(n)[:, None]
-    a, b = np.linalg.lstsq(x, q2 * np.sqrt(n), rcond=None)[0]
+        return const
     floor = 0.25 * float(q2.min())
-    if min(a + b * w.min(), a + b * w.max()) < floor:
-        a, b = float(np.average(q2, weights=n)), 0.0
-    return (float(a), float(b))
+    span = np.linspace(w.min(), w.max(), 33)
+    for deg in range(min(degree, 2, np.unique(np.round(w, 9)).size - 1), 0, -1):
+        x = np.stack([w ** p for p in range(deg + 1)], 1) * np.sqrt(n)[:, None]
+        coef = [*np.linalg.lstsq(x, q2 * np.sqrt(n), rcond=None)[0], 0.0, 0.0][:3]
+        if float(np.min(coef[0] + (coef[1] + coef[2] * span) * span)) >= floor:
+            return (float(coef[0]), float(coef[1]), float(coef[2]))
+    return const
 
 
 def radius(q2_deg2: npt.ArrayLike, k: KFactor | tuple[float, float], w: npt.ArrayLike,

@@ -64,13 +64,33 @@ def wearer_blind(u: dict) -> bool:
     return bool(np.isfinite(cv) and cv < WEARER_CV_MIN)
 
 
+def wearer_clustered_se(hit: np.ndarray, wearer: np.ndarray) -> float:
+    """The SE of a fraction (``hit``'s mean) with the wearer as the sampling unit: a
+    wearer's fixations share their bias, eye and field, so they fall inside a radius or
+    outside it together, and a fixation-level SE (√(p(1 − p)/n)) would understate how much
+    another draw of as many wearers would move the fraction. The ratio estimator's
+    cluster-robust SE, G/(G − 1) · Σ (h_i − p·n_i)² / (Σ n_i)²; NaN below two wearers."""
+    h = np.asarray(hit, dtype=np.float64)
+    if h.size == 0:
+        return float("nan")
+    _, inv = np.unique(np.asarray(wearer).astype(str), return_inverse=True)
+    g = int(inv.max()) + 1
+    if g < 2:
+        return float("nan")
+    hits = np.bincount(inv, weights=h, minlength=g)
+    n = np.bincount(inv, minlength=g).astype(np.float64)
+    p = hits.sum() / n.sum()
+    return float(np.sqrt(g / (g - 1) * np.sum((hits - p * n) ** 2)) / n.sum())
+
+
 def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.DataFrame,
                       coverage: float | None = None) -> dict:
     """How well a method's stated radius (deg) holds its errors (deg) on the test fixations.
 
     ``coverage`` (default :data:`pupil_gazecorr.correction.uncertainty.COVERAGE`) is what
     the radius states; reported: the fraction of errors within the radius (overall, per
-    distance, per wearer), within twice it, the mean radius, and the correlation across
+    distance, per wearer; ``within_se`` its SE with the wearer as the unit,
+    :func:`wearer_clustered_se`), within twice it, the mean radius, and the correlation across
     wearers of the mean radius with the mean error, and how much the mean radius varies
     across wearers (``wearer_radius_cv``, SD / mean: near 0 for a radius that knows nothing
     of the wearer, whose correlation is then noise). ``wearer_error_reliability`` says how
@@ -84,17 +104,21 @@ def uncertainty_stats(errors: np.ndarray, radius: np.ndarray, fixations: pd.Data
     ok = np.isfinite(errors) & np.isfinite(radius)
     e, r = errors[ok], radius[ok]
 
+    wear = fixations["wearer"].to_numpy()
+    wear_ok = wear[ok]
+
     def frac(mask: np.ndarray) -> dict:
         m = mask[ok]
         n = int(m.sum())
-        return {"within": float(np.mean(e[m] <= r[m])) if n else float("nan"),
+        hit = e[m] <= r[m]
+        return {"within": float(np.mean(hit)) if n else float("nan"),
+                "within_se": wearer_clustered_se(hit, wear_ok[m]),
                 "within_2x": float(np.mean(e[m] <= 2 * r[m])) if n else float("nan"),
                 "mean_radius_deg": float(np.mean(r[m])) if n else float("nan"), "n": n}
 
     out = {"stated_coverage": cov, **frac(np.ones(len(errors), bool))}
     dist = fixations["distance_mm"].to_numpy()
     out["per_distance"] = {f"{d:g}": frac(dist == d) for d in np.unique(dist)}
-    wear = fixations["wearer"].to_numpy()
     per_w = {str(w): frac(wear == w) for w in pd.unique(wear)}
     out["per_wearer"] = per_w
     me, mr, se2 = [], [], []   # per wearer with a finite error: mean error, mean radius, SE²

@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pupil_gazecorr.core.device import NOMINAL_EYE_MM
 from pupil_gazecorr.core.errors import ProfileError
@@ -15,10 +17,13 @@ from pupil_gazecorr.core.geometry import Plane
 from pupil_gazecorr.correction import GazeCorrector, Profile
 from pupil_gazecorr.correction.uncertainty import (
     COVERAGE,
+    KINDS,
     KNOT_MIN_N,
+    RESIDUAL_DEGREE,
     ErrorModel,
     as_k,
     calibrate_k,
+    fit_residual,
     is_knots,
     k_at,
     k_list,
@@ -55,6 +60,77 @@ def test_an_error_model_from_held_out_errors_states_their_68_percent_quantile():
         ErrorModel.from_dict({**em.to_dict(), "kind": "magic"})
     with pytest.raises(ProfileError, match="covariance"):
         ErrorModel.from_dict({**em.to_dict(), "covariance_names": ["gain"]})
+
+
+DESK_MM = (500.0, 650.0, 800.0, 1000.0, 1300.0)
+
+
+def _offset_only_errors(rng, n=3000):
+    """Errors of a wearer corrected by an angular offset alone: a parallax left linear in w
+    about the distance the offset was fitted at (w = 1.3), over noise: q² is a parabola."""
+    d = np.repeat(DESK_MM, n)
+    w = 1000.0 / d
+    return np.abs(rng.normal(0, 1, d.size)) * np.sqrt(0.02 + 0.5 * (w - 1.3) ** 2), d
+
+
+def test_a_correction_by_an_offset_alone_states_a_radius_quadratic_in_w(camera):
+    e, d = _offset_only_errors(np.random.default_rng(5))
+    assert RESIDUAL_DEGREE["cornn+calnn"] == 2
+    em = ErrorModel.from_errors("cornn+calnn", e, d)
+    line = ErrorModel.from_errors("cornn+calnn", e, d, degree=1)
+    assert em.residual_c > 0 and line.residual_c == 0.0
+
+    def within(model, dist):
+        return float(np.mean(e[d == dist] <= math.sqrt(float(model.q2(1000.0 / dist)))))
+
+    # the parabola holds its 68 % at every distance of the desk grid; a line cannot (it
+    # understates the ends of the range and overstates its middle)
+    assert all(abs(within(em, x) - 0.68) < 0.03 for x in DESK_MM)
+    assert max(abs(within(line, x) - 0.68) for x in DESK_MM) > 0.1
+    # as files hold it: [a, b, c]; a file of before the w² term ([a, b]) reads as a line
+    doc = em.to_dict()
+    assert len(doc["residual_ab_deg2"]) == 3 and ErrorModel.from_dict(doc) == em
+    assert len(line.to_dict()["residual_ab_deg2"]) == 2
+    assert ErrorModel.from_dict(line.to_dict()).residual_c == 0.0
+    with pytest.raises(ProfileError, match="two or three"):
+        ErrorModel.from_dict({**doc, "residual_ab_deg2": [0.1, 0.2, 0.3, 0.4]})
+    # per sample and in batch alike (the per-sample path has its own arithmetic)
+    corr = GazeCorrector(camera, cornn=lambda x: x[:, 3:6], device="invisible",
+                         profile=Profile("a", uncertainty=em.with_k((1.0, 0.0))))
+    for dist in (500.0, 730.0, 1300.0):
+        pl = Plane(np.array([0, 0, dist]), np.array([0, 0, -1.0]))
+        rec = corr.correct(500, 500, pl)
+        assert rec.uncertainty_deg == pytest.approx(
+            corr.correct_batch([(500.0, 500.0)], pl)["uncertainty_deg"][0], rel=1e-12)
+        # k = 1 and no pose term: the radius is q(w) itself
+        assert rec.uncertainty_deg == pytest.approx(
+            math.sqrt(float(em.q2(1000.0 / rec.distance_mm))), rel=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.floats(0.0, 120.0), st.just(float("nan"))), max_size=12),
+       st.lists(st.sampled_from([500.0, 650.0, 800.0]), min_size=12, max_size=12),
+       st.sampled_from(KINDS))
+def test_an_error_model_of_any_errors_a_wizard_pass_can_give_is_stated_and_read_back(
+        errors, distances, kind):
+    # a wearer who looked away gives errors of tens of degrees; a skipped point gives NaN
+    em = ErrorModel.from_errors(kind, errors, distances[:len(errors)])
+    back = ErrorModel.from_dict(em.to_dict())
+    assert back == em
+    q2 = em.q2(np.array([0.3, 1.25, 1.6, 2.0, 4.0]))
+    assert np.all(np.isfinite(q2)) and np.all(q2 >= 0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.001, 5.0), min_size=1, max_size=6), st.sampled_from([1, 2]))
+def test_q2_never_promises_less_than_a_quarter_of_the_smallest_measured_value(q2s, degree):
+    dists = np.array(DESK_MM + (400.0,))[:len(q2s)]
+    groups = [(float(x), q, q, 10) for x, q in zip(dists, q2s)]
+    a, b, c = fit_residual(groups, degree)
+    w = np.linspace(1000.0 / dists.max(), 1000.0 / dists.min(), 200)
+    assert np.min(a + b * w + c * w * w) >= 0.25 * min(q2s) - 1e-9
+    if degree == 1:
+        assert c == 0.0
 
 
 def test_k_of_w_calibrates_the_coverage_at_each_distance():

@@ -69,3 +69,28 @@ def test_the_correlation_s_ceiling_says_whether_the_wearers_errors_differ_at_all
     alike = uncertainty_stats(e * 0.4, np.full(len(fx), 0.6) + rng.normal(0, 0.05, len(fx)), fx)
     assert alike["wearer_correlation_ceiling"] < 0.6
     assert abs(alike["wearer_correlation"]) < 0.7
+
+
+def test_a_coverage_s_se_counts_wearers_not_fixations():
+    # a radius blind to the wearer over wearers whose errors differ: each wearer's
+    # fixations fall inside it or outside it together, so the coverage of 20 wearers moves
+    # with which 20 were drawn — the SE is the wearers', not the fixations' √(p(1 − p)/n)
+    rng = np.random.default_rng(2)
+    sims, ses = [], []
+    for _ in range(300):
+        fx = _fixations(20, 100)
+        scale = np.repeat(rng.lognormal(0.0, 0.5, 20), 100)
+        e = np.hypot(*rng.normal(0, 1, (2, len(fx)))) * scale
+        u = uncertainty_stats(e, np.full(len(fx), 1.5), fx)
+        sims.append(u["within"])
+        ses.append(u["within_se"])
+    spread = float(np.std(sims))
+    assert np.median(ses) == pytest.approx(spread, rel=0.25)
+    assert spread > 3 * np.sqrt(0.68 * 0.32 / 2000)     # the fixation-level SE is far too small
+    # per distance too; independent fixations give the binomial SE
+    fx = _fixations(20, 100)
+    e = np.hypot(*rng.normal(0, 1, (2, len(fx))))
+    u = uncertainty_stats(e, np.full(len(fx), 1.5096), fx)
+    assert u["per_distance"]["500"]["within_se"] == pytest.approx(
+        np.sqrt(0.68 * 0.32 / 1000), rel=0.2)
+    assert np.isnan(u["per_wearer"]["w0"]["within_se"])

@@ -82,7 +82,8 @@ def geometry_error_model(geometry: WearerGeometry, calib: Dataset, kind: str = "
     g = calib.gaze_angular()
     base = covariance_baseline(geometry, names, matrix, np.tan(g[:, :2]), calib.targets_mm()) \
         if names else 0.0
-    return ErrorModel(kind, groups, fit_residual(groups), _w_range(groups),
+    a, b, _ = fit_residual(groups)
+    return ErrorModel(kind, groups, (a, b), _w_range(groups),
                       names, tuple(map(tuple, matrix)), base, k,
                       source={"residual": "5-fold held-out Eq. 7 errors of the kept candidate",
                               "covariance": "Gauss-Newton (least squares, no prior)"})
