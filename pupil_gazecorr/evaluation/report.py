@@ -40,19 +40,20 @@ def format_uncertainty(result: dict) -> str:
     stated radius (overall and per distance), within twice it, and the correlation across
     wearers of the mean radius with the mean error, "n/a" where the radius does not depend
     on the wearer, and that correlation's ceiling set by the wearers' own errors ("" when no
-    method states one)."""
+    method states one). The overall fraction's SE counts wearers, not fixations."""
     rows = {n: m["uncertainty"] for n, m in result["methods"].items() if "uncertainty" in m}
     if not rows:
         return ""
     first = next(iter(rows.values()))
     dists = list(first["per_distance"])
     cov = first["stated_coverage"]
-    head = (f"{'uncertainty':<18}{'within':>8}" + "".join(f"{d + ' mm':>9}" for d in dists)
+    head = (f"{'uncertainty':<18}{'within':>8}{'SE':>6}" + "".join(f"{d + ' mm':>9}" for d in dists)
             + f"{'2x':>7}{'radius':>8}{'r(wearer)':>10}{'ceiling':>9}")
     lines = [f"stated uncertainty: a 2D radius holding {100 * cov:.0f} % of errors; fraction "
              "of test errors within it", head, "-" * len(head)]
     for name, u in rows.items():
-        lines.append(f"{name:<18}{100 * u['within']:>7.1f}%"
+        se = u.get("within_se", float("nan"))
+        lines.append(f"{name:<18}{100 * u['within']:>7.1f}%{100 * se:>6.1f}"
                      + "".join(f"{100 * u['per_distance'][d]['within']:>8.1f}%" for d in dists)
                      + f"{100 * u['within_2x']:>6.1f}%{u['mean_radius_deg']:>7.2f}°"
                      + (f"{'n/a':>10}" if wearer_blind(u) else f"{u['wearer_correlation']:>10.2f}")
@@ -60,6 +61,8 @@ def format_uncertainty(result: dict) -> str:
     if any(wearer_blind(u) for u in rows.values()):
         lines.append("n/a: the method's radius is the same for every wearer (no calibration), so "
                      "its correlation with their errors would be noise")
+    lines.append("SE: the overall fraction's standard error, in points, with the wearer as the "
+                 "unit (a wearer's fixations fall inside or outside together)")
     lines.append("ceiling: the highest r(wearer) any radius could reach, the square root of how "
                  "reproducible the wearers' mean errors are (1 - their fixations' scatter / their spread)")
     return "\n".join(lines)
