@@ -79,7 +79,8 @@ KFactor = tuple[float, float, float] | tuple[tuple[float, float], ...]
 KNOT_MIN_N = 200
 #: Fewest distances for knots: with fewer, a quadratic through them is already exact.
 KNOT_MIN_DISTANCES = 4
-#: The degree in w of ``q²(w)`` per kind (default 1, a line). ``cornn+calnn`` corrects the
+#: The degree in w of ``q²(w)`` per kind (default 1, a line; 2 needs four distances or
+#: more, :func:`fit_residual`). ``cornn+calnn`` corrects the
 #: wearer by an angular offset ρ alone: a wearer whose eye sits elsewhere than the training
 #: wearer's keeps a parallax error linear in w about the distance ρ was fitted at, so its
 #: square is quadratic in w. A line through it understates the ends of the calibrated range
@@ -387,10 +388,12 @@ def _w_range(groups: Sequence[tuple]) -> tuple[float, float]:
 
 def fit_residual(groups: Sequence[tuple], degree: int = 1) -> tuple[float, float, float]:
     """``(a, b, c)`` of ``q²(w) = a + b·w + c·w²`` through per-distance rows
-    ``(distance_mm, q², …, n)`` (weights n). ``degree`` 2 needs three distances or more and
-    falls back to a line where the curve would promise less than a quarter of the smallest
-    measured value anywhere in the measured range; a line (c = 0) falls back the same way
-    to a constant, as with one group."""
+    ``(distance_mm, q², …, n)`` (weights n). ``degree`` 2 needs four distances or more (a
+    parabola through three would pass through each one's sampling noise: the wizard's
+    validation has three fixations per distance) and falls back to a line where the curve
+    would promise less than a quarter of the smallest measured value anywhere in the
+    measured range; a line (c = 0) falls back the same way to a constant, as with one
+    group."""
     if not groups:
         return (0.0, 0.0, 0.0)
     w = np.array([1000.0 / g[0] for g in groups])
@@ -401,7 +404,8 @@ def fit_residual(groups: Sequence[tuple], degree: int = 1) -> tuple[float, float
         return const
     floor = 0.25 * float(q2.min())
     span = np.linspace(w.min(), w.max(), 33)
-    for deg in range(min(degree, 2, np.unique(np.round(w, 9)).size - 1), 0, -1):
+    distinct = np.unique(np.round(w, 9)).size
+    for deg in range(min(degree, 2 if distinct >= 4 else 1), 0, -1):
         x = np.stack([w ** p for p in range(deg + 1)], 1) * np.sqrt(n)[:, None]
         coef = [*np.linalg.lstsq(x, q2 * np.sqrt(n), rcond=None)[0], 0.0, 0.0][:3]
         if float(np.min(coef[0] + (coef[1] + coef[2] * span) * span)) >= floor:

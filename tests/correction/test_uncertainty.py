@@ -79,6 +79,10 @@ def test_a_correction_by_an_offset_alone_states_a_radius_quadratic_in_w(camera):
     em = ErrorModel.from_errors("cornn+calnn", e, d)
     line = ErrorModel.from_errors("cornn+calnn", e, d, degree=1)
     assert em.residual_c > 0 and line.residual_c == 0.0
+    # three distances (the wizard's validation: three fixations at each) stay a line: a
+    # parabola through them would pass through each one's sampling noise
+    near = d <= 800.0
+    assert ErrorModel.from_errors("cornn+calnn", e[near], d[near]).residual_c == 0.0
 
     def within(model, dist):
         return float(np.mean(e[d == dist] <= math.sqrt(float(model.q2(1000.0 / dist)))))
