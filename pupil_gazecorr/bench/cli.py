@@ -35,6 +35,15 @@ def run(args: argparse.Namespace) -> int:
           f"bare onnxruntime p50 {res['onnx_us_p50']:.1f} µs → ratio "
           f"{res['correct_over_onnx_p50']:.2f} (≤ 1.5: {mark('correct_over_onnx_p50')}; "
           f"p99 ≤ 1 ms: {mark('correct_us_p99')})")
+    print(f"per sample, pixels in random order (worst case): correct p50 "
+          f"{res['correct_random_us_p50']:.1f} µs, ratio {res['correct_random_over_onnx_p50']:.2f}")
+    print(f"per sample, a fitted wearer with an error field (no net): {res['field_us_p50']:.1f} µs, "
+          f"ratio {res['field_over_onnx_p50']:.2f} (≤ 1.3: {mark('field_over_onnx_p50')})")
+    if res.get("learned_us_p50") is not None:
+        print(f"per sample, the learned stage: {res['learned_us_p50']:.1f} µs, ratio "
+              f"{res['learned_over_onnx_p50']:.2f} to the bundled CorNN (≤ 1.3: "
+              f"{mark('learned_over_onnx_p50')}), {res['learned_over_own_onnx_p50']:.2f} to its "
+              f"own net; random order {res['learned_random_over_own_onnx_p50']:.2f} to its own net")
     print(f"batch: {res['batch_per_s']:.0f}/s vs bare onnxruntime {res['onnx_batch_per_s']:.0f}/s → "
           f"ratio {res['batch_over_onnx']:.2f} (≥ 0.8: {mark('batch_over_onnx')})")
     if "pose_ms_p50" in res:

@@ -2,7 +2,10 @@
 
 Per sample, :meth:`GazeCorrector.correct` (cached pose, bundled CorNN) and a bare
 ``session.run`` on one prepared (1, 6) float32 row are timed interleaved (sample by
-sample) so that machine load hits both alike; the batch path against bare onnxruntime
+sample) so that machine load hits both alike, on a gaze stream as a wearer makes it
+(fixations of :data:`FIXATION_SAMPLES` samples at random places on the screen) and, for
+the plain and the learned correction, on pixels in random order too (``*_random_*``: the
+worst case, every sample reading its tables from far memory); the batch path against bare onnxruntime
 on the same (N, 6) inputs, in thread CPU time, best of repeats. The same for a wearer with
 a fitted geometry (profile schema v2): stage ``physics`` (no net call) and
 ``physics+cornn`` (the geometry stage, then CorNN), interleaved in the same loop; and for a
@@ -33,6 +36,9 @@ from ..screen.pose import KnownPose
 from ..sim.model import DeviceModel, Wearer, simulate_gaze_pixels
 from ..sim.render import pose_looking_at
 
+#: Samples per fixation of the per-sample timing's gaze stream (250 ms at 200 Hz).
+FIXATION_SAMPLES = 50
+
 
 def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int = 10000,
                   batch_repeats: int = 7, seed: int = 0,
@@ -57,10 +63,21 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     corr = asm.corrector.with_rho(tuple(math.radians(v) for v in rho_deg))
     rng = np.random.default_rng(seed)
     n_all = max(n_samples, batch)
+    sim_dev = DeviceModel.for_device(device, camera=cam)
+
+    def gaze_at(uv: np.ndarray) -> np.ndarray:
+        t = np.concatenate([uv, np.zeros((len(uv), 1))], 1) @ rotation_from_rvec(rvec).T + tvec
+        return simulate_gaze_pixels(t, 0.0, sim_dev, Wearer(noise_deg=0.2), rng)
+
     uv = rng.uniform([-250, -140], [250, 140], size=(n_all, 2))
-    targets = np.concatenate([uv, np.zeros((n_all, 1))], 1) @ rotation_from_rvec(rvec).T + tvec
-    px = simulate_gaze_pixels(targets, 0.0, DeviceModel.for_device(device, camera=cam),
-                              Wearer(noise_deg=0.2), rng)
+    px = gaze_at(uv)          # every sample somewhere else: the batch, and the worst case
+    # The per-sample paths are timed on gaze as a wearer makes it: fixations of
+    # FIXATION_SAMPLES samples (250 ms at 200 Hz) at random places on the screen, 0.2° of
+    # noise each. On pixels in random order every sample reads its tables from far memory
+    # (the ``*_random_*`` keys: the worst case).
+    n_fix = -(-n_samples // FIXATION_SAMPLES)
+    stream = gaze_at(np.repeat(rng.uniform([-250, -140], [250, 140], size=(n_fix, 2)),
+                               FIXATION_SAMPLES, 0)[:n_samples])
     now = time.time_ns()
     corr.update_pose(pose, now)
     eye0 = device.eye_mm
@@ -87,7 +104,8 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
 
     sess = cornn.session
     in_name, out_names = sess.get_inputs()[0].name, [sess.get_outputs()[0].name]
-    xs, ys = px[:n_samples, 0].tolist(), px[:n_samples, 1].tolist()
+    xs, ys = stream[:, 0].tolist(), stream[:, 1].tolist()
+    xr, yr = px[:n_samples, 0].tolist(), px[:n_samples, 1].tolist()
     plane_n = plane_context(pose, float(cam.camera_matrix[0, 0]), device.geometry.baseline_mm)
     one = np.array([[plane_n.nx, plane_n.ny, plane_n.nz, 0.1, 0.05, 600.0]], np.float32)
     perf = time.perf_counter
@@ -137,6 +155,19 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
             t1 = perf()
             lsess.run(out_names, {in_name: l_one})
             t_gl[k], t_lo[k] = t1 - t0, perf() - t1
+    # the worst case: the plain and the learned correction on pixels in random order
+    rand: dict[str, np.ndarray] = {}
+    for key, g, s_, row in (("correct", corr, sess, one), ("learned", g_learn, lsess, l_one)):
+        if g is None or s_ is None:
+            continue
+        tc, tr = np.empty(n_samples), np.empty(n_samples)
+        for k in range(n_samples):
+            t0 = perf()
+            g.correct(xr[k], yr[k], timestamp_ns=now)
+            t1 = perf()
+            s_.run(out_names, {in_name: row})
+            tc[k], tr[k] = t1 - t0, perf() - t1
+        rand[key], rand[key + "_ref"] = tc * 1e6, tr * 1e6
     t_corr *= 1e6
     t_onnx *= 1e6
     c_corr *= 1e6
@@ -195,7 +226,16 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
         "geometry_cornn_batch_per_s": batch / min(tgn),
         "batch_per_s": batch / min(tb),
         "onnx_batch_per_s": batch / min(to),
+        "correct_random_us_p50": float(np.percentile(rand["correct"], 50)),
+        "correct_random_onnx_us_p50": float(np.percentile(rand["correct_ref"], 50)),
+        "learned_random_us_p50": (float(np.percentile(rand["learned"], 50))
+                                  if "learned" in rand else None),
+        "learned_random_onnx_us_p50": (float(np.percentile(rand["learned_ref"], 50))
+                                       if "learned" in rand else None),
         "per_sample_n": n_samples, "batch_n": batch, "batch_repeats": batch_repeats,
+        "per_sample_order": f"a gaze stream: fixations of {FIXATION_SAMPLES} samples at "
+                            "random places on the screen, 0.2° noise per sample (*_random_*: "
+                            "every sample at a random place)",
         "rho_deg": list(rho_deg),
         "timing": "per sample: wall clock (perf_counter), correct() and a bare session.run on "
                   "one prepared row interleaved (each other path in a loop of its own with "
@@ -220,6 +260,11 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
     if res["learned_us_p50"] is not None:
         res["learned_over_onnx_p50"] = res["learned_us_p50"] / res["onnx_us_p50"]
         res["learned_over_own_onnx_p50"] = res["learned_us_p50"] / res["learned_onnx_us_p50"]
+    res["correct_random_over_onnx_p50"] = (res["correct_random_us_p50"]
+                                           / res["correct_random_onnx_us_p50"])
+    if res["learned_random_us_p50"] is not None:
+        res["learned_random_over_own_onnx_p50"] = (res["learned_random_us_p50"]
+                                                   / res["learned_random_onnx_us_p50"])
     return res
 
 

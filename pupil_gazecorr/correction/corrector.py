@@ -464,8 +464,6 @@ class GazeCorrector:
         """The per-sample core as a closure over plain locals (attribute look-ups cost
         ~30 ns each; this path is ~5 µs beside the model call, so they matter)."""
         lens = self.lens
-        lut_x, lut_y = lens.lut_x, lens.lut_y
-        rows, cols = lens.shape
         pad, inv_step = LUT_PAD, 1.0 / LUT_STEP
         k1, k2, p1, p2, k3, k4, k5, k6 = lens.d
         fx, skew, cx, fy, cy = lens.k
@@ -477,15 +475,11 @@ class GazeCorrector:
         geom = self._geometry
         stage = self.stage
         tabs = self._wearer_tables() if geom is not None else {}
-
-        def nested(name: str) -> list[list[float]] | None:
-            return tabs[name].reshape(rows, cols).tolist() if name in tabs else None
-
-        ldx, ldy = nested("dx"), nested("dy")
-        empty: list[list[float]] = []
-        lA, lB, lC = nested("A"), nested("B"), nested("C")
-        has_cov = lA is not None and lB is not None and lC is not None
-        lA, lB, lC = lA or empty, lB or empty, lC or empty
+        # one node table: [x, y] of the lens, then the wearer's [dx, dy] and [A, B, C]
+        has_dir = "dx" in tabs and "dy" in tabs
+        has_cov = has_dir and all(n in tabs for n in ("A", "B", "C"))
+        node = lens.nodes(*[tabs[n] for n in (("dx", "dy") if has_dir else ())
+                            + (("A", "B", "C") if has_cov else ())])
         ex, ey, ez = geom.eye_mm if geom is not None else (0.0, 0.0, 0.0)
         nominal = stage == "physics+cornn"
         nex, ney, nez = geom.nominal_eye_mm if geom is not None else (0.0, 0.0, 0.0)
@@ -526,21 +520,19 @@ class GazeCorrector:
             b = gy - j
             i1, j1 = i + 1, j + 1
             w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
-            r0, r1 = lut_x[j], lut_x[j1]
-            xn = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
-            r0, r1 = lut_y[j], lut_y[j1]
-            yn = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
+            r0, r1 = node[j], node[j1]
+            p00, p01, p10, p11 = r0[i], r0[i1], r1[i], r1[i1]
+            xn = p00[0] * w00 + p01[0] * w01 + p10[0] * w10 + p11[0] * w11
+            yn = p00[1] * w00 + p01[1] * w01 + p10[1] * w10 + p11[1] * w11
             nx, ny, nz, nq = ctx.nx, ctx.ny, ctx.nz, ctx.nq
             # The ray (xn, yn, 1) meets the plane at s·(xn, yn, 1), s = n·q / n·r.
             den = nx * xn + ny * yn + nz
             if abs(den) < 1e-12 or nq / den <= 0:
                 return raw(x, y, off_plane, ts)
-            if ldx is not None and ldy is not None:
+            if has_dir:
                 # the wearer's eye ray (tabulated direction) meets the plane at the target
-                r0, r1 = ldx[j], ldx[j1]
-                dx = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
-                r0, r1 = ldy[j], ldy[j1]
-                dy = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
+                dx = p00[2] * w00 + p01[2] * w01 + p10[2] * w10 + p11[2] * w11
+                dy = p00[3] * w00 + p01[3] * w01 + p10[3] * w10 + p11[3] * w11
                 den = nx * dx + ny * dy + nz
                 if abs(den) <= 1e-12:
                     return raw(x, y, off_plane, ts)
@@ -628,12 +620,9 @@ class GazeCorrector:
                 q2 = 0.0
             if has_cov:   # the fit's covariance beyond what q already holds
                 wt = tlo if w < tlo else thi if w > thi else w
-                r0, r1 = lA[j], lA[j1]
-                va = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
-                r0, r1 = lB[j], lB[j1]
-                vb = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
-                r0, r1 = lC[j], lC[j1]
-                vc = r0[i] * w00 + r0[i1] * w01 + r1[i] * w10 + r1[i1] * w11
+                va = p00[4] * w00 + p01[4] * w01 + p10[4] * w10 + p11[4] * w11
+                vb = p00[5] * w00 + p01[5] * w01 + p10[5] * w10 + p11[5] * w11
+                vc = p00[6] * w00 + p01[6] * w01 + p10[6] * w10 + p11[6] * w11
                 extra = va + (vb + vc * wt) * wt - base
                 if extra > 0.0:
                     q2 += c2 * extra

@@ -35,7 +35,7 @@ class LensTable:
     Attributes
     ----------
     camera : CameraModel
-    lut_x, lut_y : list of lists of float
+    lut : list of lists of [x, y]
         The table's normalised x and y per (row, column), as nested lists (the fastest
         scalar indexing in Python, for the per-sample path).
     k : (fx, skew, cx, fy, cy)
@@ -51,9 +51,8 @@ class LensTable:
         und = undistort_grid(camera, xs, ys)
         self._flat = (np.ascontiguousarray(und[..., 0]).ravel(),  # the batch path's tables
                       np.ascontiguousarray(und[..., 1]).ravel())
-        self.lut_x: list[list[float]] = und[..., 0].tolist()
-        self.lut_y: list[list[float]] = und[..., 1].tolist()
         self.shape = (len(ys), len(xs))
+        self.lut: list[list[list[float]]] = und.tolist()   # [row][col] → [x, y]
         kmat = camera.camera_matrix
         dc = camera.dist_coefs
         d = np.zeros(8)
@@ -75,11 +74,22 @@ class LensTable:
         j = int(fy)
         a = fx - i
         b = fy - j
-        lx0, lx1 = self.lut_x[j], self.lut_x[j + 1]
-        ly0, ly1 = self.lut_y[j], self.lut_y[j + 1]
+        r0, r1 = self.lut[j], self.lut[j + 1]
+        p00, p01, p10, p11 = r0[i], r0[i + 1], r1[i], r1[i + 1]
         w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
-        return (lx0[i] * w00 + lx0[i + 1] * w01 + lx1[i] * w10 + lx1[i + 1] * w11,
-                ly0[i] * w00 + ly0[i + 1] * w01 + ly1[i] * w10 + ly1[i + 1] * w11)
+        return (p00[0] * w00 + p01[0] * w01 + p10[0] * w10 + p11[0] * w11,
+                p00[1] * w00 + p01[1] * w01 + p10[1] * w10 + p11[1] * w11)
+
+    def nodes(self, *tables: FloatArray) -> list[list[list[float]]]:
+        """The per-sample path's table: ``[row][col]`` → ``[x, y, *values]``, each node's
+        normalised ray and its values in ``tables`` (flat, this grid) side by side. One
+        sample reads four nodes: kept together, they are four memory look-ups rather than
+        four per table (gaze that jumps about the image misses the cache at every one;
+        on pixels in random order seven separate tables cost ~6 µs more a sample)."""
+        if not tables:
+            return self.lut
+        rows, cols = self.shape
+        return np.stack([*self._flat, *tables], 1).reshape(rows, cols, 2 + len(tables)).tolist()
 
     def weights_batch(self, px: npt.ArrayLike) -> tuple:
         """The bilinear weights of pixels (N, 2) in this table's grid: ``(k00, a, b, ok)``

@@ -38,7 +38,14 @@ def test_bench_writes_all_keys(tmp_path, capsys):
     assert res["field_order"] >= 1 and "field_over_onnx_p50" in res["meets_target"]
     if res["learned_us_p50"] is not None:
         assert res["learned_over_onnx_p50"] > 0 and res["learned_over_own_onnx_p50"] > 0
-    assert "ratio" in capsys.readouterr().out
+        assert res["learned_random_over_own_onnx_p50"] == pytest.approx(
+            res["learned_random_us_p50"] / res["learned_random_onnx_us_p50"])
+    # timed on a gaze stream (fixations), and on pixels in random order, the worst case
+    assert "fixations" in res["per_sample_order"]
+    assert res["correct_random_over_onnx_p50"] == pytest.approx(
+        res["correct_random_us_p50"] / res["correct_random_onnx_us_p50"])
+    text = capsys.readouterr().out
+    assert "ratio" in text and "random order" in text
 
 
 def test_bench_on_a_given_model_without_pose(identity_path):
