@@ -84,8 +84,9 @@ class LensTable:
         """The per-sample path's table: ``[row][col]`` → ``[x, y, *values]``, each node's
         normalised ray and its values in ``tables`` (flat, this grid) side by side. One
         sample reads four nodes: kept together, they are four memory look-ups rather than
-        four per table (gaze that jumps about the image misses the cache at every one;
-        on pixels in random order seven separate tables cost ~6 µs more a sample)."""
+        four per table, which matters where gaze jumps about the image and each look-up
+        misses the cache (the learned stage, seven tables, on pixels in random order:
+        1.54–1.59× its net's bare call with separate tables, 1.44–1.47× with one)."""
         if not tables:
             return self.lut
         rows, cols = self.shape

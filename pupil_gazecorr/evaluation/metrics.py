@@ -69,7 +69,8 @@ def wearer_clustered_se(hit: np.ndarray, wearer: np.ndarray) -> float:
     wearer's fixations share their bias, eye and field, so they fall inside a radius or
     outside it together, and a fixation-level SE (√(p(1 − p)/n)) would understate how much
     another draw of as many wearers would move the fraction. The ratio estimator's
-    cluster-robust SE, G/(G − 1) · Σ (h_i − p·n_i)² / (Σ n_i)²; NaN below two wearers."""
+    cluster-robust SE, √(G/(G − 1) · Σ (h_i − p·n_i)²) / Σ n_i (h_i, n_i: wearer i's hits
+    and fixations, G wearers); NaN below two wearers."""
     h = np.asarray(hit, dtype=np.float64)
     if h.size == 0:
         return float("nan")
