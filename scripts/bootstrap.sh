@@ -47,3 +47,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     "surface-tracker>=0.0.1" "pupil-apriltags>=1.0.4"
   echo "$want" > "$stamp"
 fi
+# Byte-compile the checkout, as `pip install .` does for an installed package: an editable
+# install does not, and where PYTHONDONTWRITEBYTECODE is set (this project's machines) every
+# import of the drop-in would compile its modules again, ~0.05 s that the original's
+# installed modules never pay (the swapped examples' start-up is compared with theirs).
+"$VENV/bin/python" -m compileall -q pupil_gazecorr calibration_wizard training >/dev/null
