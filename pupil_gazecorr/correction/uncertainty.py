@@ -452,7 +452,7 @@ def variance_tables(correct: Corrector, base: Mapping[str, float], model: ErrorM
                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The covariance term ``J Σ Jᵀ = A + B·w + C·w²`` (deg²) per pixel of a lens table.
 
-    ``lens_xy`` are the table's flat normalised x and y (``LensTable._flat``), ``shape``
+    ``lens_xy`` are the table's flat normalised x and y (``LensTable.flat``), ``shape``
     its (rows, cols), ``step_px`` its step. Σ is propagated exactly (numerically) on a
     coarse sub-grid of the table (every ``COARSE_STEP_PX``) at the three distances of
     :data:`TABLE_W`, a quadratic in w is put through them, and the coefficients are

@@ -10,11 +10,14 @@ The table's ~78,000 nodes are solved by Newton's method on that closed form
 back; a node that does not come back within 1e-9 px, or a lens beyond 8 coefficients, is
 left to OpenCV's iteration; every fourth node is solved from scratch, the rest start from
 their interpolation (:func:`~pupil_gazecorr.core.lens.undistort_grid`). That is the same
-answer (within 3e-15) in a twentieth of the time: the table is built whenever a corrector
-is, i.e. at every script's start.
+answer (within 3e-15) in a twentieth of the time. It is built on its first use (the first
+sample corrected), not with the corrector: a script that never reads gaze — status,
+events, recordings — does not pay its ~0.05 s.
 """
 
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 import numpy.typing as npt
@@ -37,7 +40,7 @@ class LensTable:
     camera : CameraModel
     lut : list of lists of [x, y]
         The table's normalised x and y per (row, column), as nested lists (the fastest
-        scalar indexing in Python, for the per-sample path).
+        scalar indexing in Python, for the per-sample path); built on first use.
     k : (fx, skew, cx, fy, cy)
     d : the 8 rational distortion coefficients (zero-padded)
     closed_form : bool
@@ -46,13 +49,12 @@ class LensTable:
 
     def __init__(self, camera: CameraModel) -> None:
         self.camera = camera
-        xs = np.arange(-LUT_PAD, camera.width + LUT_PAD + LUT_STEP, LUT_STEP)
-        ys = np.arange(-LUT_PAD, camera.height + LUT_PAD + LUT_STEP, LUT_STEP)
-        und = undistort_grid(camera, xs, ys)
-        self._flat = (np.ascontiguousarray(und[..., 0]).ravel(),  # the batch path's tables
-                      np.ascontiguousarray(und[..., 1]).ravel())
-        self.shape = (len(ys), len(xs))
-        self.lut: list[list[list[float]]] = und.tolist()   # [row][col] → [x, y]
+        self._xs = np.arange(-LUT_PAD, camera.width + LUT_PAD + LUT_STEP, LUT_STEP)
+        self._ys = np.arange(-LUT_PAD, camera.height + LUT_PAD + LUT_STEP, LUT_STEP)
+        self.shape = (len(self._ys), len(self._xs))
+        self._built = threading.Lock()     # the gaze thread and the caller may both ask first
+        self._flat: tuple[FloatArray, FloatArray] | None = None
+        self._lut: list[list[list[float]]] | None = None
         kmat = camera.camera_matrix
         dc = camera.dist_coefs
         d = np.zeros(8)
@@ -61,6 +63,21 @@ class LensTable:
         self.k = (float(kmat[0, 0]), float(kmat[0, 1]), float(kmat[0, 2]), float(kmat[1, 1]),
                   float(kmat[1, 2]))
         self.d = tuple(float(v) for v in d)
+
+    def _build(self) -> tuple[tuple[FloatArray, FloatArray], list[list[list[float]]]]:
+        with self._built:
+            if self._lut is None or self._flat is None:
+                und = undistort_grid(self.camera, self._xs, self._ys)
+                self._flat = (np.ascontiguousarray(und[..., 0]).ravel(),  # the batch path's
+                              np.ascontiguousarray(und[..., 1]).ravel())
+                self._lut = und.tolist()   # [row][col] → [x, y]: the per-sample path's
+            return self._flat, self._lut
+
+    @property
+    def lut(self) -> list[list[list[float]]]:
+        """The table per node, ``[row][col]`` → ``[x, y]`` (built on first use)."""
+        lut = self._lut
+        return lut if lut is not None else self._build()[1]
 
     def inside(self, x: float, y: float) -> bool:
         """Whether a pixel lies in the image."""
@@ -74,7 +91,8 @@ class LensTable:
         j = int(fy)
         a = fx - i
         b = fy - j
-        r0, r1 = self.lut[j], self.lut[j + 1]
+        lut = self.lut
+        r0, r1 = lut[j], lut[j + 1]
         p00, p01, p10, p11 = r0[i], r0[i + 1], r1[i], r1[i + 1]
         w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
         return (p00[0] * w00 + p01[0] * w01 + p10[0] * w10 + p11[0] * w11,
@@ -90,7 +108,7 @@ class LensTable:
         if not tables:
             return self.lut
         rows, cols = self.shape
-        return np.stack([*self._flat, *tables], 1).reshape(rows, cols, 2 + len(tables)).tolist()
+        return np.stack([*self.flat, *tables], 1).reshape(rows, cols, 2 + len(tables)).tolist()
 
     def weights_batch(self, px: npt.ArrayLike) -> tuple:
         """The bilinear weights of pixels (N, 2) in this table's grid: ``(k00, a, b, ok)``
@@ -123,8 +141,10 @@ class LensTable:
 
     @property
     def flat(self) -> tuple[FloatArray, FloatArray]:
-        """The table's normalised x and y at every node, flat (row-major)."""
-        return self._flat
+        """The table's normalised x and y at every node, flat (row-major; built on first
+        use)."""
+        flat = self._flat
+        return flat if flat is not None else self._build()[0]
 
     def undistort_batch(self, px: npt.ArrayLike) -> FloatArray:
         """Pixels (N, 2) → normalised (N, 2) via the same table as the per-sample path.
@@ -132,7 +152,7 @@ class LensTable:
         NaN for pixels outside the table (the image plus a 16-px margin) or not finite.
         """
         w = self.weights_batch(px)
-        return np.stack([self.interp(t, w) for t in self._flat], 1)
+        return np.stack([self.interp(t, w) for t in self.flat], 1)
 
     def project_one(self, xn: float, yn: float) -> tuple[float, float]:
         """Normalised (x/z, y/z) → distorted pixel."""

@@ -48,3 +48,32 @@ def test_the_projection_back_is_the_cameras_own(table):
     np.testing.assert_allclose(table.project_batch(xn, yn), want, atol=1e-6)
     one = np.array([table.project_one(a, b) for a, b in zip(xn, yn)])
     np.testing.assert_allclose(one, want, atol=1e-6)
+
+
+def test_the_table_is_built_at_its_first_use_once_whoever_asks_first():
+    # a script that never reads gaze (status, events) does not pay for the table; the
+    # gaze thread and the caller may both ask for it first, and get the one table
+    import threading
+
+    from pupil_gazecorr.correction import GazeCorrector
+
+    corr = GazeCorrector(INVISIBLE, cornn=lambda x: x[:, 3:6], device="invisible")
+    assert corr.lens._lut is None and corr.lens._flat is None
+    lens = LensTable(INVISIBLE)
+    got: list = []
+    barrier = threading.Barrier(4)
+
+    def first_use(i: int) -> None:
+        barrier.wait()
+        got.append(lens.lut if i % 2 else lens.flat)
+
+    threads = [threading.Thread(target=first_use, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sum(g is lens.lut for g in got) == 2 and sum(g is lens.flat for g in got) == 2
+    # and it is the table it was: the same as one built and read directly
+    x, y = 612.3, 540.7
+    assert lens.undistort_one(x, y) == pytest.approx(
+        tuple(LensTable(INVISIBLE).undistort_batch([(x, y)])[0]), abs=1e-15)
