@@ -3,7 +3,9 @@
 Measures, on this machine, single-threaded:
 
 - ``correct_us_p50`` / ``correct_us_p99``: one :meth:`GazeCorrector.correct` call (cached
-  pose, bundled CorNN), µs;
+  pose, bundled CorNN), µs, on a gaze stream (fixations of 50 samples; ``per_sample_order``),
+  with ``correct_random_*`` and ``learned_random_*`` on pixels in random order (the worst
+  case: every sample reads its tables from far memory);
 - ``onnx_us_p50`` / ``onnx_us_p99``: one bare onnxruntime ``session.run`` of the same model
   on one prepared (1, 6) float32 row, µs — the reference. The two are timed interleaved
   (sample by sample) so that machine load hits both alike;
