@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import struct
 
 import numpy as np
 import pytest
@@ -21,6 +22,11 @@ def test_a_contract_honouring_model_loads_and_runs(identity_path):
     assert y.dtype == np.float64 and y.shape == (2, 3)
     np.testing.assert_allclose(y, x[:, 3:], rtol=1e-6)
     assert m.run_one(tuple(x[1])) == pytest.approx(list(x[1, 3:]), rel=1e-6)
+    # one sample, as the per-sample path calls it: Python floats in, the batch path's out
+    one = m.run_one([float(v) for v in x[0]])
+    assert all(type(v) is float for v in one) and list(one) == m(x[:1])[0].tolist()
+    with pytest.raises(struct.error):     # a row of another width never reaches the model
+        m.run_one((0.0,) * 5)
     assert m.card["sha256"] == m.sha256 and m.card["trained_on"]["source"] == "analytic"
     assert m.identity()["version"] == "test-1"
     assert m(np.zeros((0, 6))).shape == (0, 3)
