@@ -141,7 +141,13 @@ def _watch(device: Device) -> None:
     _OPEN.add(device)
     with _watchdog_lock:
         if not _watchdog:
-            t = threading.Thread(target=_close_left_open_at_exit, daemon=True,
+            # Not a daemon: the interpreter joins it before it finalizes, so the close runs
+            # to its end. A daemon watcher was cut off mid-close once the last script
+            # thread had ended, while our gaze and pose threads were still inside
+            # onnxruntime or OpenCV, and a thread stopped there aborts the process
+            # ("terminate called without an active exception"). It never outlives the
+            # script: it waits for the main thread and the script's own threads only.
+            t = threading.Thread(target=_close_left_open_at_exit, daemon=False,
                                  name="gazecorr close at exit")
             t.start()
             _watchdog.append(t)

@@ -156,3 +156,20 @@ def test_a_script_exits(case, sim, oracle_path, tmp_path):
         assert p.returncode == 0, p.stderr
     if "own thread" in case:
         assert "worker got True" in p.stdout, (p.stdout, p.stderr)
+
+
+@pytest.mark.slow
+def test_a_script_whose_last_thread_reads_gaze_exits_cleanly_every_time(sim, oracle_path, tmp_path):
+    # The device is closed at exit once the script's last thread ends. If the interpreter
+    # finalized while that close was still stopping our gaze and pose threads (inside
+    # onnxruntime or OpenCV), the process aborted — in 6 of 16 runs of this script. Four
+    # runs: a race at that rate passes them all one time in six.
+    body = textwrap.dedent(SCRIPTS["used by its own thread after the main thread ends"])
+    script = tmp_path / "script.py"
+    script.write_text("from pupil_gazecorr.simple import Device\n"
+                      f"ADDRESS, PORT = {sim.address!r}, {sim.port}\n" + body)
+    for run in range(4):
+        p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                           timeout=120,
+                           env={**__import__("os").environ, "GAZECORR_CORNN": str(oracle_path)})
+        assert p.returncode == 0 and "worker got True" in p.stdout, (run, p.returncode, p.stderr)
