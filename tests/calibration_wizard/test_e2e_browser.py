@@ -87,9 +87,17 @@ def test_wizard_page_calibrates_a_biased_simulated_wearer(tmp_path, artifacts, w
             page = browser.new_page(viewport=VIEWPORT)
             try:
                 drive(page, url, artifacts, texts)
-            except Exception:
+            except Exception as exc:
                 page.screenshot(path=str(artifacts / "failure.png"))
-                raise
+                # say what the wizard was doing: its phase, whether it is still alive, its
+                # last words (the page alone cannot tell a slow machine from a dead wizard)
+                phase = page.evaluate("document.body.dataset.phase")
+                message = page.evaluate("(document.getElementById('message') || {}).textContent")
+                if proc.poll() is None:
+                    proc.kill()
+                _, err_tail = proc.communicate(timeout=30)
+                raise AssertionError(f"page phase {phase!r} ({message!r}); wizard exit status "
+                                     f"{proc.returncode}; its stderr: {err_tail[-3000:]}") from exc
             finally:
                 browser.close()
         out, err = proc.communicate(timeout=60)
