@@ -148,34 +148,30 @@ def bench_correct(model: ModelSource = None, n_samples: int = 5000, batch: int =
                 g.correct(xs[k], ys[k], timestamp_ns=now)
                 t[k] = perf() - t0
             sess.run(out_names, {in_name: one})   # as in the reference's loop
-    if g_learn is not None and lsess is not None:
-        for k in range(n_samples):
-            t0 = perf()
-            g_learn.correct(xs[k], ys[k], timestamp_ns=now)
-            t1 = perf()
-            lsess.run(out_names, {in_name: l_one})
-            t_gl[k], t_lo[k] = t1 - t0, perf() - t1
-    # the worst case: the plain and the learned correction on pixels in random order
-    rand: dict[str, np.ndarray] = {}
-    for key, g, s_, row in (("correct", corr, sess, one), ("learned", g_learn, lsess, l_one)):
-        if g is None or s_ is None:
-            continue
+    def interleaved(g, s_, row, px_x, px_y) -> tuple[np.ndarray, np.ndarray]:
+        """µs of ``g.correct`` per sample and of its bare reference run right after it."""
         tc, tr = np.empty(n_samples), np.empty(n_samples)
         for k in range(n_samples):
             t0 = perf()
-            g.correct(xr[k], yr[k], timestamp_ns=now)
+            g.correct(px_x[k], px_y[k], timestamp_ns=now)
             t1 = perf()
             s_.run(out_names, {in_name: row})
             tc[k], tr[k] = t1 - t0, perf() - t1
-        rand[key], rand[key + "_ref"] = tc * 1e6, tr * 1e6
+        return tc * 1e6, tr * 1e6
+
+    if g_learn is not None and lsess is not None:
+        t_gl, t_lo = interleaved(g_learn, lsess, l_one, xs, ys)
+    # the worst case: the plain and the learned correction on pixels in random order
+    rand: dict[str, np.ndarray] = {}
+    for key, g, s_, row in (("correct", corr, sess, one), ("learned", g_learn, lsess, l_one)):
+        if g is not None and s_ is not None:
+            rand[key], rand[key + "_ref"] = interleaved(g, s_, row, xr, yr)
     t_corr *= 1e6
     t_onnx *= 1e6
     c_corr *= 1e6
     t_gp *= 1e6
     t_gn *= 1e6
     t_gf *= 1e6
-    t_gl *= 1e6
-    t_lo *= 1e6
 
     pb = px[:batch]
     # The bare reference runs on exactly the inputs the pipeline gives the model
