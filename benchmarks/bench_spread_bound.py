@@ -81,6 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     a = ap.parse_args(argv)
     res = {d: bound(d, a.cohorts) for d in ("invisible", "neon")}
+    missing = [f"{d} {key}" for d, r in res.items() for key in KEYS.values() if key not in r]
+    if missing:   # a parameter no table fit told: the bound would be silently partial
+        raise SystemExit(f"no per-wearer SE for {', '.join(missing)}: nothing to bound")
     measured = Path(__file__).parent / "results" / "table_diagnosis.json"
     got = {}
     if measured.is_file():
