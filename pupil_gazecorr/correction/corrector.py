@@ -443,7 +443,8 @@ class GazeCorrector:
             y = float(y_px)
         except (TypeError, ValueError):
             return raw_record(_NAN, _NAN, S.INVALID_GAZE, timestamp_ns)
-        inside = math.isfinite(x) and math.isfinite(y) and self.lens.inside(x, y)
+        lens = self.lens   # LensTable.inside, inlined (NaN and ±inf compare False)
+        inside = 0.0 <= x <= lens.x_max and 0.0 <= y <= lens.y_max
         if not worn:
             return self._raw(x, y, S.NOT_WORN, timestamp_ns, inside)
         if not inside:
@@ -487,8 +488,9 @@ class GazeCorrector:
         z0 = geom.z0_mm if geom is not None else 1.0
         nwz = z0 - nez
         learned = self._learned if stage == "physics+net" else None
-        learned_one = learned.run_one if isinstance(learned, OnnxModel) else None
         cond = self._conditioning() if learned is not None else ()
+        # the wearer's conditioning is fixed for this profile: packed into the buffer once
+        learned_one = learned.one_runner(cond) if isinstance(learned, OnnxModel) else None
         net = self.uses_net
         ra, rb = self._error.residual_ab
         rc = self._error.residual_c
@@ -566,13 +568,12 @@ class GazeCorrector:
             if net or learned is not None:
                 d = nq / den * sqrt(tx * tx + ty * ty + 1.0)
                 try:
-                    if learned is not None:
+                    if learned_one is not None:
+                        ot, op, od = learned_one(nx, ny, nz, th, ph, d, atan(xn), atan(yn))
+                    elif learned is not None:
                         row = (nx, ny, nz, th, ph, d, atan(xn), atan(yn), *cond)
-                        if learned_one is not None:
-                            ot, op, od = learned_one(row)
-                        else:
-                            ot, op, od = np.asarray(learned(np.array([row], np.float32)),
-                                                    float)[0].tolist()
+                        ot, op, od = np.asarray(learned(np.array([row], np.float32)),
+                                                float)[0].tolist()
                     elif run_one is not None:
                         ot, op, od = run_one((nx, ny, nz, th, ph, d))
                     else:

@@ -10,6 +10,7 @@ nearest frame (``|sample − frame|``); both ask this policy, per sample or vect
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -44,11 +45,12 @@ class PoseAgePolicy:
         object.__setattr__(self, "fresh_s", min(fresh, oldest))
         object.__setattr__(self, "max_age_s", oldest)
 
-    @property
+    # cached: read for every gaze sample (status), and the fields never change (frozen)
+    @cached_property
     def fresh_ns(self) -> int:
         return int(self.fresh_s * 1e9)
 
-    @property
+    @cached_property
     def max_age_ns(self) -> int:
         return int(self.max_age_s * 1e9)
 

@@ -49,6 +49,8 @@ class LensTable:
 
     def __init__(self, camera: CameraModel) -> None:
         self.camera = camera
+        #: The last pixel centres in the image (the per-sample path compares with them).
+        self.x_max, self.y_max = float(camera.width - 1), float(camera.height - 1)
         self._xs = np.arange(-LUT_PAD, camera.width + LUT_PAD + LUT_STEP, LUT_STEP)
         self._ys = np.arange(-LUT_PAD, camera.height + LUT_PAD + LUT_STEP, LUT_STEP)
         self.shape = (len(self._ys), len(self._xs))
@@ -81,7 +83,7 @@ class LensTable:
 
     def inside(self, x: float, y: float) -> bool:
         """Whether a pixel lies in the image."""
-        return 0.0 <= x <= self.camera.width - 1 and 0.0 <= y <= self.camera.height - 1
+        return 0.0 <= x <= self.x_max and 0.0 <= y <= self.y_max
 
     def undistort_one(self, x: float, y: float) -> tuple[float, float]:
         """One pixel (inside the table) → normalised (x/z, y/z)."""

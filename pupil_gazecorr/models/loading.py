@@ -16,6 +16,7 @@ import logging
 import os
 import struct
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,19 @@ MAX_MODEL_BYTES = 512 * 2 ** 20
 
 _JSON_KEYS = (mc.META_TRAINED_ON, mc.META_EVALUATION, mc.META_TRAINING_OFFSET, mc.META_ARCH,
               mc.META_GEOMETRY, mc.META_PRIOR)
+
+
+def _binding_runner(session, binding) -> Callable[[], None]:
+    """``session.run_with_iobinding(binding)`` as a no-argument call. onnxruntime's Python
+    wrapper checks graph-capture settings on every call (~0.5–1 µs of a ~20 µs call); the
+    compiled session's own method is called directly where this onnxruntime has it, with the
+    public call as the fallback (the same computation; a test holds them equal)."""
+    inner, raw = getattr(session, "_sess", None), getattr(binding, "_iobinding", None)
+    direct = getattr(inner, "run_with_iobinding", None)
+    capture = getattr(inner, "is_webgpu_graph_capture_enabled", None)
+    if direct is not None and raw is not None and not (capture is not None and capture()):
+        return lambda: direct(raw, None)
+    return lambda: session.run_with_iobinding(binding)
 
 
 def device_of(trained_on: dict | None) -> str:
@@ -157,22 +171,11 @@ class OnnxModel:
         self._check_io()
         self._output_names = [mc.OUTPUT_NAME]
         self._probe()
-        # The per-sample path: (1, width) in / (1, 3) out float32 buffers bound once (IOBinding
-        # saves ~2 µs a call over session.run's argument conversion); a lock keeps two
-        # threads from sharing them mid-call.
-        self._one = np.zeros((1, self.width), dtype=np.float32)
-        self._one_out = np.zeros((1, 3), dtype=np.float32)
-        # Python floats in and out through the buffers' bytes: struct packs a row in a
-        # third of the time numpy's element assignment takes (0.5 µs against 1.5 µs)
-        self._pack_one = struct.Struct(f"={self.width}f").pack_into
-        self._unpack_one = struct.Struct("=3f").unpack_from
-        self._one_bytes = self._one.data.cast("B")
-        self._one_out_bytes = self._one_out.data.cast("B")
-        self._binding = self._session.io_binding()
-        self._binding.bind_cpu_input(mc.INPUT_NAME, self._one)
-        self._binding.bind_ortvalue_output(mc.OUTPUT_NAME,
-                                           ort.OrtValue.ortvalue_from_numpy(self._one_out))
-        self._one_lock = threading.Lock()
+        #: One sample as ``width`` Python floats → three Python floats (the low-latency
+        #: path; float32 inside, as the batch path): :meth:`one_runner` over the whole row.
+        #: A row of another length raises ``struct.error``.
+        self.run_one: Callable[[tuple[float, ...] | list[float]], tuple[float, ...]] = \
+            self.one_runner()
         self._card: dict | None = None
 
     # --- validation ---------------------------------------------------------------------
@@ -260,13 +263,53 @@ class OnnxModel:
         out = self._session.run(self._output_names, {mc.INPUT_NAME: a})[0]
         return out.astype(np.float64)
 
-    def run_one(self, row: tuple[float, ...] | list[float]) -> tuple[float, ...]:
-        """One sample as ``width`` Python floats → three Python floats (the low-latency path;
-        float32 inside, as the batch path). A row of another length raises ``struct.error``."""
-        with self._one_lock:
-            self._pack_one(self._one_bytes, 0, *row)
-            self._session.run_with_iobinding(self._binding)
-            return self._unpack_one(self._one_out_bytes)
+    def one_runner(self, tail: tuple[float, ...] | list[float] = ()
+                   ) -> Callable[..., tuple[float, ...]]:
+        """A low-latency caller for one sample whose last ``len(tail)`` inputs are fixed.
+
+        With ``tail`` (e.g. the learned stage's wearer conditioning, constant for a profile)
+        the caller takes the ``width - len(tail)`` leading inputs as separate floats; without,
+        one row of ``width`` floats. It owns (1, width) in / (1, 3) out float32 buffers bound
+        once to its own IOBinding: binding saves ~2 µs a call over ``session.run``'s argument
+        conversion, and the fixed part is packed once, not per sample. A lock keeps two
+        threads from sharing its buffers mid-call. Wrong counts raise ``struct.error``.
+        """
+        import onnxruntime as ort
+
+        tail = tuple(float(v) for v in tail)
+        head = self.width - len(tail)
+        if head < 1:
+            raise ValueError(f"a tail of {len(tail)} leaves no per-sample input of {self.width}")
+        buf_in = np.zeros((1, self.width), dtype=np.float32)
+        buf_out = np.zeros((1, 3), dtype=np.float32)
+        # Python floats in and out through the buffers' bytes: struct packs a row in a
+        # third of the time numpy's element assignment takes (0.5 µs against 1.5 µs)
+        b_in, b_out = buf_in.data.cast("B"), buf_out.data.cast("B")
+        if tail:
+            struct.pack_into(f"={len(tail)}f", b_in, 4 * head, *tail)
+        pack = struct.Struct(f"={head}f").pack_into
+        unpack = struct.Struct("=3f").unpack_from
+        binding = self._session.io_binding()
+        binding.bind_cpu_input(mc.INPUT_NAME, buf_in)
+        binding.bind_ortvalue_output(mc.OUTPUT_NAME, ort.OrtValue.ortvalue_from_numpy(buf_out))
+        run = _binding_runner(self._session, binding)
+        lock = threading.Lock()
+
+        def one_row(row: tuple[float, ...] | list[float]) -> tuple[float, ...]:
+            with lock:
+                pack(b_in, 0, *row)
+                run()
+                return unpack(b_out)
+
+        def one_head(*values: float) -> tuple[float, ...]:
+            with lock:
+                pack(b_in, 0, *values)
+                run()
+                return unpack(b_out)
+
+        # The binding holds raw pointers into the buffers: the memoryviews the callers close
+        # over keep both arrays alive, and ``run`` the binding, as long as the caller lives.
+        return one_head if tail else one_row
 
     @property
     def session(self):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import re
 import struct
 
@@ -32,6 +33,75 @@ def test_a_contract_honouring_model_loads_and_runs(identity_path):
     assert m(np.zeros((0, 6))).shape == (0, 3)
     with pytest.raises(ValueError, match=r"\(N, 6\)"):
         m(np.zeros((3, 5)))
+
+
+def test_a_runner_with_a_fixed_tail_takes_the_leading_inputs_and_keeps_its_own_buffers(
+        identity_path):
+    # the identity model returns inputs 3–5, so the packed-once tail (the distance here)
+    # comes back out: it is in the buffer without being passed again
+    m = OnnxModel(identity_path, kind="cornn")
+    near, far = m.one_runner((500.0,)), m.one_runner((1234.5,))
+    for _ in range(3):     # interleaved: neither overwrites the other's fixed input
+        assert near(0.0, 0.0, -1.0, 0.1, -0.2) == pytest.approx((0.1, -0.2, 500.0), rel=1e-6)
+        assert far(0.0, 0.0, -1.0, 0.3, 0.0) == pytest.approx((0.3, 0.0, 1234.5), rel=1e-6)
+        assert m.run_one((0.0, 0.0, -1.0, 0.2, 0.1, 800.0)) == pytest.approx((0.2, 0.1, 800.0),
+                                                                             rel=1e-6)
+    with pytest.raises(struct.error):      # the tail's inputs are not passed twice
+        near(0.0, 0.0, -1.0, 0.1, -0.2, 500.0)
+    with pytest.raises(ValueError, match="no per-sample input"):
+        m.one_runner((1.0,) * 6)
+    del m, far     # the runner keeps its buffers and session alive on its own
+    gc.collect()
+    assert near(0.0, 0.0, -1.0, 0.1, -0.2) == pytest.approx((0.1, -0.2, 500.0), rel=1e-6)
+
+
+def test_the_direct_binding_call_computes_what_onnxruntimes_public_call_does(identity_path):
+    from pupil_gazecorr.models import loading
+
+    class PublicOnly:      # an onnxruntime without the compiled session's attribute
+        def __init__(self, session):
+            self.inner = session
+
+        def run_with_iobinding(self, binding):
+            self.calls = getattr(self, "calls", 0) + 1
+            return self.inner.run_with_iobinding(binding)
+
+    m = OnnxModel(identity_path, kind="cornn")
+    x = np.array([0.1, 0.2, -0.97, 0.3, -0.1, 700.0], np.float32).reshape(1, 6)
+    out = np.zeros((1, 3), np.float32)
+    import onnxruntime as ort
+    binding = m.session.io_binding()
+    binding.bind_cpu_input(mc.INPUT_NAME, x)
+    binding.bind_ortvalue_output(mc.OUTPUT_NAME, ort.OrtValue.ortvalue_from_numpy(out))
+    loading._binding_runner(m.session, binding)()
+    direct = out.copy()
+    out[:] = 0.0
+    public = PublicOnly(m.session)
+    loading._binding_runner(public, binding)()
+    assert public.calls == 1     # the fallback went through the public method
+    np.testing.assert_array_equal(out, direct)
+    np.testing.assert_allclose(direct[0], x[0, 3:], rtol=1e-6)
+
+
+def test_threads_sharing_a_model_each_get_their_own_samples_answer(identity_path):
+    import threading
+
+    m = OnnxModel(identity_path, kind="cornn")
+    wrong: list[tuple] = []
+
+    def worker(k: int) -> None:
+        for i in range(300):
+            th = 0.001 * (k * 1000 + i)
+            got = m.run_one((0.0, 0.0, -1.0, th, -th, 600.0 + k))
+            if got != pytest.approx((th, -th, 600.0 + k), rel=1e-5):
+                wrong.append((k, i, got))
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not wrong
 
 
 def test_sessions_are_single_threaded_and_sequential(identity_path):
