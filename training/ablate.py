@@ -17,6 +17,7 @@ GPU job).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from .config import TrainConfig, load_config
@@ -176,17 +177,25 @@ def format_ablation(report: dict) -> str:
     stage = f" of the {report['stage']} stage" if report.get("stage") else ""
     lines = [f"Ablations{stage} ({report['scale']} scale): {report['data']}", report["note"], "",
              f"{'row':<28}{'table':>6}{'paper net':>11}{'net used':>10}{'mean°':>8}"
-             f"{'% vs ref':>10}{'paper %':>9}"]
+             f"{'% vs ref':>10}{'± SE':>7}{'paper %':>9}"]
     for name, r in report["rows"].items():
         paper = report["paper_percent"].get(name)
         ptxt = (f"{paper:+.1f}" if isinstance(paper, (int, float))
                 else "worse" if name in report["paper_percent"] else "")
+        se = r.get("percent_se")
+        setxt = "" if se is None else f"{se:.1f}{'' if r.get('beyond_seed_noise') else '~'}"
         lines.append(f"{name:<28}{r['table']:>6}{r['paper_net']:>11}{r['net']:>10}"
-                     f"{r['mean_deg']:>8.3f}{r['percent_vs_reference']:>+10.1f}{ptxt:>9}")
+                     f"{r['mean_deg']:>8.3f}{r['percent_vs_reference']:>+10.1f}{setxt:>7}"
+                     f"{ptxt:>9}")
     if report.get("physics_field_mean_deg") is not None:
         lines.append(f"physics + field (no learned stage) on the same held-out wearers: "
                      f"{report['physics_field_mean_deg']:.3f}°")
     lines.append("row: the paper's row; net used: the net trained at this scale (layers x units)")
+    spread = report.get("seed_spread")
+    if spread:
+        lines.append(f"± SE: training noise, from {spread['seeds_per_row']} seeds per row "
+                     f"(pooled relative SD {100 * spread['pooled_relative_sd']:.1f} %, "
+                     f"{spread['dof']} dof); '~': within 2 SE, not told from reseeding")
     lines.append("paper %: 'worse' = the paper reports a worse error for this change; its "
                  "figure is not recorded in training/ablate.py:PAPER_PERCENT")
     return "\n".join(lines)
@@ -208,55 +217,133 @@ def wearer_reference_config(scale: str) -> TrainConfig:
 def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "runs/ablate-wearer",
                          grid: str = "near", n_wearers: int = 60, n_test_wearers: int = 15,
                          only: list[str] | None = None, device: str = "cpu",
-                         progress: bool = False, log=print) -> dict:
+                         progress: bool = False, seeds: int = 1,
+                         reference: TrainConfig | None = None, log=print) -> dict:
     """The paper's Tables 1 and 2 for the learned stage: each row retrains it with one
     change on the same simulated wearers (``spec`` on ``grid``, fitted once under
     ``prior``), measured on the same held-out wearers (the evaluation's split), beside
     physics + field; plus :data:`NO_CONDITIONING`. Rows are % change in mean error against
-    the reference."""
+    the reference.
+
+    With ``seeds`` ≥ 2 every row is trained that many times (training seeds ``seed``,
+    ``seed + 1``, …; the wearers stay the same), its ``mean_deg`` is their mean, and its
+    change gets an SE from the seeds' spread (:func:`seed_statistics`): a row whose change
+    is within twice it is not told apart from reseeding at this scale. Each (row, seed) is
+    written to ``out/<row>/seed_<n>.json`` as it finishes, and a rerun with the same
+    configuration reads it back instead of training again (a killed run resumes).
+    """
     from .wearer_net import train_wearer_net
 
+    if seeds < 1:
+        raise ValueError(f"seeds must be ≥ 1, got {seeds}")
     out = Path(out)
-    ref = wearer_reference_config(scale)
+    ref = reference or wearer_reference_config(scale)
     table = rows(ref, scale)
+    if seeds > 1:     # every row has its own seeds: the second-seed row would repeat one
+        del table["reference, seed 1"]
     table[NO_CONDITIONING] = ("new", ref)
     cache: dict = {}
     results = {}
     base_deg = None
+    tested = fixations = None
     for name, (tab, cfg) in table.items():
         if only and name not in only and not name.startswith("reference"):
             continue
         folder = out / name.replace(" ", "_")
-        s = train_wearer_net(spec, prior, cfg, folder, folder, n_wearers=n_wearers,
-                             n_test_wearers=n_test_wearers, device=device,
-                             conditioned=name != NO_CONDITIONING, progress=progress,
-                             cache=cache, export=False, grid=grid, log=lambda *_: None)
-        h = s["evaluation"]["heldout_wearers"]
-        base_deg = h["physics_field_mean_deg"]
+        conditioned = name != NO_CONDITIONING
+        runs = []
+        for k in range(seeds):
+            c = cfg.replace(seed=cfg.seed + k)
+            done = folder / f"seed_{c.seed}.json"
+            key = json.loads(json.dumps({   # as read back from the file (lists, not tuples)
+                "config": c.to_dict(), "conditioned": conditioned, "cohort": spec.name,
+                "grid": grid, "n_wearers": n_wearers, "n_test_wearers": n_test_wearers}))
+            rec = _finished(done, key)
+            if rec is None:
+                s = train_wearer_net(spec, prior, c, folder, folder, n_wearers=n_wearers,
+                                     n_test_wearers=n_test_wearers, device=device,
+                                     conditioned=conditioned, progress=progress,
+                                     cache=cache, export=False, grid=grid, log=lambda *_: None)
+                h = s["evaluation"]["heldout_wearers"]
+                rec = {**key, "mean_deg": h["learned_mean_deg"],
+                       "physics_field_mean_deg": h["physics_field_mean_deg"],
+                       "improvement_percent": h["improvement_percent"],
+                       "n_wearers_tested": h["n_wearers"], "n_fixations": h["n_fixations"],
+                       "train_seconds": s["training"].get("train_seconds")}
+                write_json_atomic(done, rec)
+            runs.append(rec)
+        base_deg = runs[0]["physics_field_mean_deg"]
+        tested, fixations = runs[0]["n_wearers_tested"], runs[0]["n_fixations"]
+        means = [r["mean_deg"] for r in runs]
+        mean = float(sum(means) / len(means))
         results[name] = {"table": tab, "net": net_label(cfg.layers, cfg.units),
-                         "paper_net": _paper_net(name) if name != NO_CONDITIONING else "",
-                         "mean_deg": h["learned_mean_deg"],
-                         "vs_physics_field_percent": h["improvement_percent"],
+                         "paper_net": _paper_net(name) if conditioned else "",
+                         "mean_deg": mean,
+                         "vs_physics_field_percent": 100.0 * (1.0 - mean / base_deg),
                          "layers": cfg.layers, "units": cfg.units, "loss": cfg.loss,
                          "representation": cfg.representation, "residual": cfg.residual,
-                         "augment_count": cfg.augment_count,
-                         "conditioned": name != NO_CONDITIONING,
-                         "train_seconds": s["training"].get("train_seconds")}
-        log(f"{name}: {h['learned_mean_deg']:.4f}° (physics + field {base_deg:.4f}°)")
+                         "augment_count": cfg.augment_count, "conditioned": conditioned,
+                         "train_seconds": sum(float(r["train_seconds"] or 0.0) for r in runs)}
+        if seeds > 1:
+            results[name]["seeds"] = [int(r["config"]["seed"]) for r in runs]
+            results[name]["mean_deg_per_seed"] = means
+        log(f"{name}: {mean:.4f}° over {seeds} seed(s) (physics + field {base_deg:.4f}°)")
     ref_deg = results[REFERENCE]["mean_deg"]
     for r in results.values():
         r["percent_vs_reference"] = 100.0 * (r["mean_deg"] / ref_deg - 1.0)
-    h_n = next(iter(cache.values()))[2].fixations["wearer"].nunique() if cache else n_test_wearers
+    spread = seed_statistics(results) if seeds > 1 else None
     report = {"scale": scale, "stage": "learned (cornn_wearer)", "reference": ref.to_dict(),
-              "rows": results, "physics_field_mean_deg": base_deg,
+              "rows": results, "physics_field_mean_deg": base_deg, "seeds": seeds,
+              "seed_spread": spread,
               "data": (f"trained on {n_wearers} simulated wearers of cohort {spec.name!r} on the "
                        f"{grid} grid (each fitted under the prior on its 45 calibration "
-                       f"fixations); tested on {h_n} held-out wearers' 355 test fixations each"),
+                       f"fixations); tested on {tested} held-out wearers' {fixations} test fixations"),
               "paper_percent": PAPER_PERCENT,
-              "note": ("small scale: the CorNN ablation's small budget (units / 5, 5 epochs of "
-                       "60k samples, batch 2048, no dropout) on the learned stage's samples "
-                       "(8 orientations within 45° per fixation)") if scale == "small" else
-                      f"{scale} scale"}
+              "note": (("small scale: the CorNN ablation's small budget (units / 5, 5 epochs of "
+                        "60k samples, batch 2048, no dropout) on the learned stage's samples "
+                        "(8 orientations within 45° per fixation)") if scale == "small" else
+                       f"{scale} scale")
+              + (f"; every row trained with {seeds} seeds, mean shown" if seeds > 1 else "")}
     write_json_atomic(out / "ablation.json", report)
     log(format_ablation(report))
     return report
+
+
+def seed_statistics(results: dict) -> dict:
+    """The training-noise SE of every row's change, from the seeds' spread.
+
+    The seeds' relative SD (SD / mean of a row's per-seed errors) is pooled over the rows
+    (each has ``K - 1`` degrees of freedom; relative, so the rows whose error is several
+    times the reference's pool with the rest), and a row's change against the reference,
+    both means of ``K`` seeds, gets ``SE = 100 · (m / m_ref) · cv · √(2 / K)`` percent.
+    Adds ``percent_se`` and ``beyond_seed_noise`` (|change| > 2 SE) to each row but the
+    reference; returns the pooled figures.
+    """
+    import numpy as np
+
+    per = [np.asarray(r["mean_deg_per_seed"], dtype=np.float64) for r in results.values()]
+    k = min(len(p) for p in per)
+    cv2 = [float(np.var(p, ddof=1) / np.mean(p) ** 2) for p in per if len(p) > 1]
+    cv = float(np.sqrt(np.mean(cv2)))
+    ref = results[REFERENCE]["mean_deg"]
+    for name, r in results.items():
+        if name == REFERENCE:
+            continue
+        se = 100.0 * (r["mean_deg"] / ref) * cv * float(np.sqrt(2.0 / k))
+        r["percent_se"] = se
+        r["beyond_seed_noise"] = bool(abs(r["percent_vs_reference"]) > 2.0 * se)
+    return {"seeds_per_row": k, "pooled_relative_sd": cv, "dof": int(sum(len(p) - 1 for p in per)),
+            "rule": "a row's change is told from reseeding when it exceeds 2 SE, "
+                    "SE = 100 · (m / m_ref) · cv · √(2 / K)"}
+
+
+def _finished(path: Path, key: dict) -> dict | None:
+    """A (row, seed) result written by an earlier run with the same ``key``, or None (absent,
+    unreadable or another configuration: trained again)."""
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or any(rec.get(k) != v for k, v in key.items()):
+        return None
+    return rec if isinstance(rec.get("mean_deg"), (int, float)) else None

@@ -267,7 +267,7 @@ def cmd_ablate(args) -> int:
     spec = measured_spec(_spread(args), args.glasses, name=f"{args.glasses}-{args.grid}")
     run_wearer_ablations(spec, bundled_prior(args.glasses), scale=args.scale, out=args.out,
                          grid=args.grid, only=args.only, device=args.device,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, seeds=args.seeds)
     return 0
 
 
@@ -466,6 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     p.add_argument("--out", type=Path, default=Path("runs") / "ablate")
     p.add_argument("--only", nargs="*", default=None, help="run only these rows")
+    p.add_argument("--seeds", type=int_option(1, 20), default=1,
+                   help="--stage wearer: train every row with this many seeds and give each "
+                        "change an SE from their spread (default 1)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_ablate)
 

@@ -43,3 +43,56 @@ def test_size_rows_name_the_scaled_net_beside_the_papers():
     assert rep["rows"]["reference"]["paper_net"] == "20 x 500"
     assert rep["rows"]["20 x 300"] == {"layers": 20, "units": 60, "net": "20 x 60",
                                        "paper_net": "20 x 300"}
+
+
+def test_wearer_ablation_rows_get_a_seed_se_and_a_killed_run_resumes(tmp_path, monkeypatch):
+    import math
+
+    import training.wearer_net as wn
+    from pupil_gazecorr.correction.prior import default_prior
+    from training.ablate import run_wearer_ablations
+    from training.cohorts import CohortSpec
+
+    spec = CohortSpec("ablate-test", "invisible", eye_sd_mm=(6.0, 3.0, 3.0))
+    tiny = load_config("wearer", layers=2, units=16, augment_count=1, samples_per_epoch=5000,
+                       batch_size=1024, epochs=1, patience=100, max_minutes=0.0, threads=1)
+    args = dict(grid="desk", n_wearers=4, n_test_wearers=2, only=["no residual"], seeds=2,
+                reference=tiny, log=lambda *_: None)
+    rep = run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **args)
+    rows = rep["rows"]
+    # with seeds, every row has its own: no separate second-seed row
+    assert set(rows) == {"reference", "no residual"}
+    for r in rows.values():
+        assert r["seeds"] == [tiny.seed, tiny.seed + 1]
+        assert r["mean_deg"] == sum(r["mean_deg_per_seed"]) / 2
+    spread = rep["seed_spread"]
+    assert spread["seeds_per_row"] == 2 and spread["dof"] == 2 and spread["pooled_relative_sd"] > 0
+    r = rows["no residual"]
+    ratio = r["mean_deg"] / rows["reference"]["mean_deg"]
+    assert r["percent_se"] == 100 * ratio * spread["pooled_relative_sd"] * math.sqrt(2 / 2)
+    assert r["beyond_seed_noise"] == (abs(r["percent_vs_reference"]) > 2 * r["percent_se"])
+    assert "percent_se" not in rows["reference"]
+    assert "± SE" in format_ablation(rep) and "seeds per row" in format_ablation(rep)
+    # a rerun reads every (row, seed) back: nothing is trained again, the report is the same
+    done = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.glob("*/seed_*.json"))
+    assert done == ["no_residual/seed_0.json", "no_residual/seed_1.json",
+                    "reference/seed_0.json", "reference/seed_1.json"]
+    trained = []
+    real = wn.train_wearer_net
+
+    def counting(*a, **k):
+        trained.append(a[2].seed)
+        return real(*a, **k)
+
+    monkeypatch.setattr(wn, "train_wearer_net", counting)
+    again = run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **args)
+    assert trained == [] and again["rows"] == rows
+    # a run killed mid-write leaves a broken file: that one (row, seed) alone is trained again
+    (tmp_path / "no_residual" / "seed_1.json").write_text('{"mean_deg": ')
+    third = run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **args)
+    assert trained == [tiny.seed + 1] and set(third["rows"]) == set(rows)
+    # another configuration is not mistaken for a finished one
+    other = dict(args, reference=tiny.replace(units=8))
+    trained.clear()
+    run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **other)
+    assert len(trained) == 4
