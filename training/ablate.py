@@ -194,8 +194,9 @@ def format_ablation(report: dict) -> str:
     spread = report.get("seed_spread")
     if spread:
         lines.append(f"± SE: training noise, from {spread['seeds_per_row']} seeds per row "
-                     f"(pooled relative SD {100 * spread['pooled_relative_sd']:.1f} %, "
-                     f"{spread['dof']} dof); '~': within 2 SE, not told from reseeding")
+                     f"(typical relative SD {100 * spread['typical_relative_sd']:.1f} %, the "
+                     f"reference's {100 * spread['reference_relative_sd']:.1f} %); '~': within "
+                     "2 SE, not told from reseeding")
     lines.append("paper %: 'worse' = the paper reports a worse error for this change; its "
                  "figure is not recorded in training/ablate.py:PAPER_PERCENT")
     return "\n".join(lines)
@@ -312,29 +313,36 @@ def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "r
 def seed_statistics(results: dict) -> dict:
     """The training-noise SE of every row's change, from the seeds' spread.
 
-    The seeds' relative SD (SD / mean of a row's per-seed errors) is pooled over the rows
-    (each has ``K - 1`` degrees of freedom; relative, so the rows whose error is several
-    times the reference's pool with the rest), and a row's change against the reference,
-    both means of ``K`` seeds, gets ``SE = 100 · (m / m_ref) · cv · √(2 / K)`` percent.
-    Adds ``percent_se`` and ``beyond_seed_noise`` (|change| > 2 SE) to each row but the
-    reference; returns the pooled figures.
+    A row's relative SD over its ``K`` seeds (SD / mean of its per-seed errors) has only
+    ``K - 1`` degrees of freedom, so each row's is floored at the typical one, the root of
+    the rows' median relative variance (the median: "no residual", a net learning the whole
+    map, trains far more noisily than the rest and would inflate a mean). A row's change
+    against the reference, both means of ``K`` seeds, then gets
+    ``SE = 100 · (m / m_ref) · √((cv_row² + cv_ref²) / K)`` percent, each cv floored so.
+    Adds ``relative_sd``, ``percent_se`` and ``beyond_seed_noise`` (|change| > 2 SE) to the
+    rows (the reference: its ``relative_sd``); returns the pooled figures.
     """
     import numpy as np
 
-    per = [np.asarray(r["mean_deg_per_seed"], dtype=np.float64) for r in results.values()]
-    k = min(len(p) for p in per)
-    cv2 = [float(np.var(p, ddof=1) / np.mean(p) ** 2) for p in per if len(p) > 1]
-    cv = float(np.sqrt(np.mean(cv2)))
+    per = {n: np.asarray(r["mean_deg_per_seed"], dtype=np.float64) for n, r in results.items()}
+    k = min(len(p) for p in per.values())
+    cv = {n: float(np.std(p, ddof=1) / np.mean(p)) for n, p in per.items()}
+    typical = float(np.sqrt(np.median([c * c for c in cv.values()])))
     ref = results[REFERENCE]["mean_deg"]
+    ref_cv = max(cv[REFERENCE], typical)
     for name, r in results.items():
+        r["relative_sd"] = cv[name]
         if name == REFERENCE:
             continue
-        se = 100.0 * (r["mean_deg"] / ref) * cv * float(np.sqrt(2.0 / k))
+        row_cv = max(cv[name], typical)
+        se = 100.0 * (r["mean_deg"] / ref) * float(np.sqrt((row_cv ** 2 + ref_cv ** 2) / k))
         r["percent_se"] = se
         r["beyond_seed_noise"] = bool(abs(r["percent_vs_reference"]) > 2.0 * se)
-    return {"seeds_per_row": k, "pooled_relative_sd": cv, "dof": int(sum(len(p) - 1 for p in per)),
-            "rule": "a row's change is told from reseeding when it exceeds 2 SE, "
-                    "SE = 100 · (m / m_ref) · cv · √(2 / K)"}
+    return {"seeds_per_row": k, "typical_relative_sd": typical,
+            "reference_relative_sd": cv[REFERENCE],
+            "rule": "a row's change is told from reseeding when it exceeds 2 SE, SE = 100 · "
+                    "(m / m_ref) · √((cv_row² + cv_ref²) / K), each cv at least the rows' "
+                    "typical (root median) relative SD"}
 
 
 def _finished(path: Path, key: dict) -> dict | None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from training.ablate import format_ablation, run_ablations
 from training.config import load_config
 
@@ -66,10 +68,17 @@ def test_wearer_ablation_rows_get_a_seed_se_and_a_killed_run_resumes(tmp_path, m
         assert r["seeds"] == [tiny.seed, tiny.seed + 1]
         assert r["mean_deg"] == sum(r["mean_deg_per_seed"]) / 2
     spread = rep["seed_spread"]
-    assert spread["seeds_per_row"] == 2 and spread["dof"] == 2 and spread["pooled_relative_sd"] > 0
-    r = rows["no residual"]
-    ratio = r["mean_deg"] / rows["reference"]["mean_deg"]
-    assert r["percent_se"] == 100 * ratio * spread["pooled_relative_sd"] * math.sqrt(2 / 2)
+    assert spread["seeds_per_row"] == 2 and spread["typical_relative_sd"] > 0
+    r, ref = rows["no residual"], rows["reference"]
+    for row in (r, ref):    # the seeds' own relative SD
+        p = row["mean_deg_per_seed"]
+        assert row["relative_sd"] == pytest.approx(abs(p[0] - p[1]) / math.sqrt(2) / (sum(p) / 2))
+    # each floored at the typical one: of two rows, the root of their mean relative variance
+    typical = math.sqrt((r["relative_sd"] ** 2 + ref["relative_sd"] ** 2) / 2)
+    assert spread["typical_relative_sd"] == pytest.approx(typical)
+    cvs = [max(c, typical) for c in (r["relative_sd"], ref["relative_sd"])]
+    ratio = r["mean_deg"] / ref["mean_deg"]
+    assert r["percent_se"] == pytest.approx(100 * ratio * math.sqrt((cvs[0] ** 2 + cvs[1] ** 2) / 2))
     assert r["beyond_seed_noise"] == (abs(r["percent_vs_reference"]) > 2 * r["percent_se"])
     assert "percent_se" not in rows["reference"]
     assert "± SE" in format_ablation(rep) and "seeds per row" in format_ablation(rep)
