@@ -78,8 +78,8 @@ class CorrectionRecord(NamedTuple):
     status : CorrectionStatus
         What happened (see :class:`CorrectionStatus`).
     uncertainty_deg : float
-        Estimated angular SD of the corrected gaze (see :mod:`.corrector`); NaN when not
-        corrected.
+        The stated uncertainty: a 2D angular radius (deg) holding the true target with a
+        68 % probability (:mod:`.uncertainty`); NaN when not corrected.
     timestamp_ns : int or None
         The sample's timestamp, passed through.
     """

@@ -49,7 +49,8 @@ EXTRA_GAZE_CHANNELS: tuple[tuple[str, dict[str, str]], ...] = (
     ("screen_v_mm", {"label": "screen_v_mm", "unit": "millimeters", "coordinate_system": "screen",
                      "note": "from the screen centre, down"}),
     ("uncertainty_deg", {"label": "uncertainty_deg", "unit": "degrees",
-                         "note": "estimated SD of the corrected gaze"}),
+                         "note": "2D radius holding the true target with 68 % probability "
+                                 "(docs/plugin.md#uncertainty)"}),
 )
 
 GAZE_CHANNELS = RELAY_GAZE_CHANNELS + EXTRA_GAZE_CHANNELS
