@@ -219,7 +219,8 @@ def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "r
                          grid: str = "near", n_wearers: int = 60, n_test_wearers: int = 15,
                          only: list[str] | None = None, device: str = "cpu",
                          progress: bool = False, seeds: int = 1,
-                         reference: TrainConfig | None = None, log=print) -> dict:
+                         reference: TrainConfig | None = None, command: str = "",
+                         log=print) -> dict:
     """The paper's Tables 1 and 2 for the learned stage: each row retrains it with one
     change on the same simulated wearers (``spec`` on ``grid``, fitted once under
     ``prior``), measured on the same held-out wearers (the evaluation's split), beside
@@ -294,6 +295,7 @@ def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "r
         r["percent_vs_reference"] = 100.0 * (r["mean_deg"] / ref_deg - 1.0)
     spread = seed_statistics(results) if seeds > 1 else None
     report = {"scale": scale, "stage": "learned (cornn_wearer)", "reference": ref.to_dict(),
+              "command": command,
               "rows": results, "physics_field_mean_deg": base_deg, "seeds": seeds,
               "seed_spread": spread,
               "data": (f"trained on {n_wearers} simulated wearers of cohort {spec.name!r} on the "

@@ -267,7 +267,8 @@ def cmd_ablate(args) -> int:
     spec = measured_spec(_spread(args), args.glasses, name=f"{args.glasses}-{args.grid}")
     run_wearer_ablations(spec, bundled_prior(args.glasses), scale=args.scale, out=args.out,
                          grid=args.grid, only=args.only, device=args.device,
-                         progress=not args.no_progress, seeds=args.seeds)
+                         progress=not args.no_progress, seeds=args.seeds,
+                         command=" ".join(map(shlex.quote, ["gazecorr-train", *sys.argv[1:]])))
     return 0
 
 
