@@ -209,7 +209,8 @@ def default_cohort(seed: int = 0, field_sd_deg: float = COHORT_FIELD_SD_DEG,
 
     ``w01``–``w10`` wear no spectacles (``w10`` wears contact lenses: group ``"contacts"``,
     noise ``CONTACTS_NOISE_DEG``), ``w11``–``w20`` wear −2 D spectacles (gain ≈ 0.95).
-    Each has a kappa-residual bias (SD 1.3° horizontal, 1.0° vertical), a smooth
+    Each has a kappa-residual bias (exactly :data:`COHORT_BIAS_SD_DEG` across the cohort:
+    1.4° horizontal, 1.05° vertical), a smooth
     error field over the visual field (the calibration-free gaze estimator's per-wearer
     error), coefficients N(0, ``field_sd_deg``), and — given the kind of glasses
     (``device``) — their own eye (``eye_offset_mm``, :func:`cohort_eye_offsets`): wearers'
