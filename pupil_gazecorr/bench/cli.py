@@ -43,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"per sample, the learned stage: {res['learned_us_p50']:.1f} µs, ratio "
               f"{res['learned_over_onnx_p50']:.2f} to the bundled CorNN (≤ 1.3: "
               f"{mark('learned_over_onnx_p50')}), {res['learned_over_own_onnx_p50']:.2f} to its "
-              f"own net; random order {res['learned_random_over_own_onnx_p50']:.2f} to its own net")
+              f"own net (≤ 1.3: {mark('learned_over_own_onnx_p50')}); random order "
+              f"{res['learned_random_over_own_onnx_p50']:.2f} to its own net")
     print(f"batch: {res['batch_per_s']:.0f}/s vs bare onnxruntime {res['onnx_batch_per_s']:.0f}/s → "
           f"ratio {res['batch_over_onnx']:.2f} (≥ 0.8: {mark('batch_over_onnx')})")
     if "pose_ms_p50" in res:

@@ -34,7 +34,8 @@ Ratios and targets (docs/plugin.md, "Speed"): ``correct_over_onnx_p50`` ≤ 1.5,
 ``correct_us_p99`` ≤ 1000, ``batch_over_onnx`` ≥ 0.8, ``pose_ms_p50`` ≤ 5 (issue 21); the physics+cornn
 stage: ``geometry_cornn_over_onnx_p50`` ≤ 1.5; the error field and the learned stage
 (``field_over_onnx_p50``, ``learned_over_onnx_p50``, against bare onnxruntime of the bundled
-CorNN) ≤ 1.3.
+CorNN) ≤ 1.3; the learned stage against its own net's bare call, timed interleaved with it
+(``learned_over_own_onnx_p50``, the ratio that does not move with the host) ≤ 1.3.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from .pose import bench_pose
 TARGETS = {"correct_over_onnx_p50": ("<=", 1.5),
            "geometry_cornn_over_onnx_p50": ("<=", 1.5),
            "field_over_onnx_p50": ("<=", 1.3), "learned_over_onnx_p50": ("<=", 1.3),
+           "learned_over_own_onnx_p50": ("<=", 1.3),
            "correct_us_p99": ("<=", 1000.0),
            "correct_us_p99_cpu": ("<=", 1000.0), "batch_over_onnx": (">=", 0.8),
            "pose_ms_p50": ("<=", 5.0), "pose_cpu_ms_p50": ("<=", 5.0)}
