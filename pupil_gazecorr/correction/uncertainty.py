@@ -6,11 +6,13 @@ the true target lies with probability :data:`COVERAGE` (68 %). It is
 
     R = sqrt(k(w)² · (q²(w) + c² · [J Σ Jᵀ(pixel, w) − V₀]₊) + c² · σ²_pose)
 
-- ``q(w)``: the wearer's own *held-out* error radius at this distance: the 68 % quantile of
-  the Eq. 7 errors on fixations the fit did not see (cross-validation, or the wizard's
-  validation pass), per distance, as ``q² = a + b·w`` in ``w = 1000 / d`` (d the gaze
-  point's distance, mm) — ``a + b·w + c·w²`` for the kinds of :data:`RESIDUAL_DEGREE` —
-  held constant beyond the distances it was measured at (:class:`ErrorModel`);
+- ``q(w)``: the wearer's own *held-out* error radius: for a fitted geometry (the kinds of
+  :data:`RESIDUAL_MEAN_SQUARE`) one constant, ``c² ·`` the mean square of the Eq. 7 errors
+  on fixations the fit did not see (cross-validation); for the others the 68 % quantile of
+  those errors (or the wizard's validation pass) per distance, as ``q² = a + b·w`` in
+  ``w = 1000 / d`` (d the gaze point's distance, mm) — ``a + b·w + c·w²`` for the kinds of
+  :data:`RESIDUAL_DEGREE` — held constant beyond the distances it was measured at
+  (:class:`ErrorModel`);
 - ``J Σ Jᵀ``: the fit's parameter covariance Σ (eye, gain, bias, field) propagated to the
   corrected direction at this gaze direction and distance, tabulated per pixel as
   ``A + B·w + C·w²`` (:func:`variance_tables`); ``V₀`` its mean over the fixations ``q``
@@ -88,6 +90,16 @@ KNOT_MIN_DISTANCES = 4
 #: eye spread and over-covered other cohorts (79 % at 130 cm on wearers whose eyes spread
 #: by 4 mm, with knots fitted where they spread by 15 mm; docs/plugin.md#uncertainty).
 RESIDUAL_DEGREE = {"cornn+calnn": 2}
+#: The kinds whose ``q²`` is one constant per wearer, ``c² ·`` the mean square of the fit's
+#: held-out errors (:func:`residual_curve`): a wearer fitted with a geometry (and field)
+#: keeps no distance trend of their own that 7–9 held-out errors per distance can tell —
+#: where the fit is extrapolated, its covariance term grows, and the cohort's shape over
+#: distance is ``k(w)``'s. Per-distance quantiles of that few errors, and a line through
+#: them, only add their sampling noise: on the wizard's budget (21 fixations at three
+#: distances) the radius then tracked each wearer's error less well (correlation 0.75 / 0.86
+#: / 0.89 over default-cohort seeds 0–2, 0.84 on Neon's) than the held-out mean square
+#: itself does (0.84 / 0.84 / 0.95, 0.93), which this gives.
+RESIDUAL_MEAN_SQUARE = ("geometry", "geometry+field", "geometry+field+net")
 #: The largest ``q²`` (deg²) ``q²(w)`` may take within its measured range: no angular
 #: error exceeds 180°.
 MAX_Q2_DEG2 = 180.0 ** 2
@@ -263,10 +275,12 @@ class ErrorModel:
         """From held-out errors (deg, Eq. 7) and their distances: per distance group
         (distances within ``tolerance`` count as one) the squared :data:`COVERAGE`
         quantile and the mean square, then ``q²(w)`` of ``degree`` (default the kind's,
-        :data:`RESIDUAL_DEGREE`) through them (:func:`fit_residual`)."""
+        :data:`RESIDUAL_DEGREE`) through them (:func:`fit_residual`); for the kinds of
+        :data:`RESIDUAL_MEAN_SQUARE` (unless ``degree`` is given) one constant from their
+        mean square (:func:`residual_curve`)."""
         groups = per_distance_rows(errors_deg, distance_mm, tolerance)
         cov = np.zeros((0, 0)) if covariance is None else np.asarray(covariance, dtype=np.float64)
-        a, b, c = fit_residual(groups, RESIDUAL_DEGREE.get(kind, 1) if degree is None else degree)
+        a, b, c = residual_curve(kind, groups, degree)
         return cls(kind, tuple(groups), (a, b), _w_range(groups),
                    tuple(covariance_names), tuple(map(tuple, cov)), covariance_baseline_deg2, k,
                    COVERAGE, dict(source or {}), c)
@@ -384,6 +398,21 @@ def _w_range(groups: Sequence[tuple]) -> tuple[float, float]:
         return (0.0, 1e3)
     w = [1000.0 / g[0] for g in groups]
     return (min(w), max(w))
+
+
+def residual_curve(kind: str, groups: Sequence[tuple], degree: int | None = None
+                   ) -> tuple[float, float, float]:
+    """``(a, b, c)`` of ``q²(w)`` for ``kind`` from per-distance rows ``(distance_mm, q²,
+    mean square, n)``: for :data:`RESIDUAL_MEAN_SQUARE`, ``a = c² ·`` the mean square over
+    every row (weights n; ``c`` = :func:`radius_factor`), b = c = 0; otherwise (or with
+    ``degree`` given) :func:`fit_residual` of the kind's :data:`RESIDUAL_DEGREE`."""
+    if degree is None and kind in RESIDUAL_MEAN_SQUARE:
+        if not groups:
+            return (0.0, 0.0, 0.0)
+        ms = np.array([float(g[2]) for g in groups])
+        n = np.array([float(g[-1]) for g in groups])
+        return (radius_factor() ** 2 * float(np.average(ms, weights=n)), 0.0, 0.0)
+    return fit_residual(groups, RESIDUAL_DEGREE.get(kind, 1) if degree is None else degree)
 
 
 def fit_residual(groups: Sequence[tuple], degree: int = 1) -> tuple[float, float, float]:

@@ -246,3 +246,26 @@ def test_k_comes_from_the_error_model_else_the_corrector_s_prior(camera):
         assert one == pytest.approx(k * r_own, rel=1e-9), d
         assert kc.correct_batch([(500.0, 500.0)], pl)["uncertainty_deg"][0] == pytest.approx(
             one, rel=1e-12)
+
+
+def test_a_fitted_geometry_states_one_constant_from_its_held_out_mean_square():
+    from pupil_gazecorr.correction.uncertainty import RESIDUAL_MEAN_SQUARE, residual_curve
+
+    # the wizard's shape: seven held-out errors at each of three distances
+    rng = np.random.default_rng(11)
+    d = np.repeat([500.0, 650.0, 800.0], 7)
+    e = np.abs(rng.normal(0.4, 0.15, d.size))
+    assert set(RESIDUAL_MEAN_SQUARE) == {"geometry", "geometry+field", "geometry+field+net"}
+    for kind in RESIDUAL_MEAN_SQUARE:
+        em = ErrorModel.from_errors(kind, e, d)
+        # q² = c² · mean square, the same at every distance (k(w) carries the cohort's shape)
+        assert em.residual_ab == pytest.approx((radius_factor() ** 2 * float(np.mean(e ** 2)), 0.0))
+        assert em.residual_c == 0.0 and em.q2(2.0) == em.q2(1.25)
+        # the per-distance rows are still recorded as measured
+        assert [g[3] for g in em.per_distance] == [7, 7, 7]
+        assert ErrorModel.from_dict(em.to_dict()) == em
+    # the others keep their curve through the per-distance quantiles; a degree given wins
+    rows = ErrorModel.from_errors("cornn+calnn", e, d).per_distance
+    assert residual_curve("geometry+cornn", rows) == fit_residual(rows, 1)
+    assert residual_curve("geometry+field", rows, degree=1) == fit_residual(rows, 1)
+    assert residual_curve("geometry", ()) == (0.0, 0.0, 0.0)

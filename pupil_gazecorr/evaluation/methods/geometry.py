@@ -71,7 +71,7 @@ def geometry_error_model(geometry: WearerGeometry, calib: Dataset, kind: str = "
                          k: float | None = None) -> ErrorModel:
     """The error model of a ``fit_geometry`` fit on ``calib``: its kept candidate's
     held-out errors per distance (``fit.heldout_per_distance``) and its covariance."""
-    from ...correction.uncertainty import _w_range, fit_residual
+    from ...correction.uncertainty import _w_range, residual_curve
     from ...correction.wearer_fit import covariance_baseline
 
     per = geometry.fit.get("heldout_per_distance") or []
@@ -82,7 +82,7 @@ def geometry_error_model(geometry: WearerGeometry, calib: Dataset, kind: str = "
     g = calib.gaze_angular()
     base = covariance_baseline(geometry, names, matrix, np.tan(g[:, :2]), calib.targets_mm()) \
         if names else 0.0
-    a, b, _ = fit_residual(groups)
+    a, b, _ = residual_curve(kind, groups)
     return ErrorModel(kind, groups, (a, b), _w_range(groups),
                       names, tuple(map(tuple, matrix)), base, k,
                       source={"residual": "5-fold held-out Eq. 7 errors of the kept candidate",
