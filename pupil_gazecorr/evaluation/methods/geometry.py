@@ -70,7 +70,9 @@ def fit_dataset(calib: Dataset, stage: str = "physics") -> WearerGeometry:
 def geometry_error_model(geometry: WearerGeometry, calib: Dataset, kind: str = "geometry",
                          k: float | None = None) -> ErrorModel:
     """The error model of a ``fit_geometry`` fit on ``calib``: its kept candidate's
-    held-out errors per distance (``fit.heldout_per_distance``) and its covariance."""
+    held-out errors per distance (``fit.heldout_per_distance``; ``q²`` from their mean
+    square, :func:`~pupil_gazecorr.correction.uncertainty.residual_curve`) and its
+    covariance."""
     from ...correction.uncertainty import _w_range, residual_curve
     from ...correction.wearer_fit import covariance_baseline
 
