@@ -97,8 +97,8 @@ RESIDUAL_DEGREE = {"cornn+calnn": 2}
 #: distance is ``k(w)``'s. Per-distance quantiles of that few errors, and a line through
 #: them, only add their sampling noise: on the wizard's budget (21 fixations at three
 #: distances) the radius then tracked each wearer's error less well (correlation 0.75 / 0.86
-#: / 0.89 over default-cohort seeds 0–2, 0.84 on Neon's) than the held-out mean square
-#: itself does (0.84 / 0.84 / 0.95, 0.93), which this gives.
+#: / 0.89 over default-cohort seeds 0–2, 0.84 on Neon's; simulated) than the held-out mean
+#: square itself does; this gives 0.83 / 0.83 / 0.95 and 0.93.
 RESIDUAL_MEAN_SQUARE = ("geometry", "geometry+field", "geometry+field+net")
 #: The largest ``q²`` (deg²) ``q²(w)`` may take within its measured range: no angular
 #: error exceeds 180°.
@@ -370,22 +370,31 @@ class ErrorModel:
             raise ProfileError(f"uncertainty: {exc}") from None
 
 
+#: The mean square of :func:`per_distance_rows` caps each error at this many times the
+#: median of all of them: one fixation where the wearer looked away (a 100° error among
+#: 0.4° ones) would otherwise set a wearer's radius alone (:data:`RESIDUAL_MEAN_SQUARE`).
+#: For 2D Gaussian errors the cap (3.5 σ) binds once in about 500 errors.
+MS_CAP_MEDIANS = 3.0
+
+
 def per_distance_rows(errors_deg: npt.ArrayLike, distance_mm: npt.ArrayLike,
                       tolerance: float = 0.05) -> list[tuple[float, float, float, int]]:
     """``(distance_mm, q², mean square, n)`` per distance group of errors (deg): distances
-    within ``tolerance`` count as one; ``q`` is the :data:`COVERAGE` quantile."""
+    within ``tolerance`` count as one; ``q`` is the :data:`COVERAGE` quantile; the mean
+    square is of the errors capped at :data:`MS_CAP_MEDIANS` times their overall median."""
     e = np.asarray(errors_deg, dtype=np.float64).reshape(-1)
     d = np.asarray(distance_mm, dtype=np.float64).reshape(-1)
     ok = np.isfinite(e) & np.isfinite(d) & (d > 0)
     e, d = e[ok], d[ok]
     groups: list[tuple[float, float, float, int]] = []
     if e.size:
+        cap = MS_CAP_MEDIANS * float(np.median(np.abs(e)))
         order = np.argsort(d)
         ds, es = d[order], e[order]
         cut = np.flatnonzero(np.diff(ds) > tolerance * ds[1:]) + 1
         for gd, ge in zip(np.split(ds, cut), np.split(es, cut)):
             groups.append((float(np.mean(gd)), float(np.quantile(ge, COVERAGE)) ** 2,
-                           float(np.mean(ge ** 2)), int(ge.size)))
+                           float(np.mean(np.minimum(np.abs(ge), cap) ** 2)), int(ge.size)))
     return groups
 
 

@@ -269,3 +269,19 @@ def test_a_fitted_geometry_states_one_constant_from_its_held_out_mean_square():
     assert residual_curve("geometry+cornn", rows) == fit_residual(rows, 1)
     assert residual_curve("geometry+field", rows, degree=1) == fit_residual(rows, 1)
     assert residual_curve("geometry", ()) == (0.0, 0.0, 0.0)
+
+
+def test_one_look_away_does_not_set_a_fitted_wearers_radius():
+    # 21 held-out errors of about 0.4°, one of them a fixation where the wearer looked away
+    rng = np.random.default_rng(12)
+    d = np.repeat([500.0, 650.0, 800.0], 7)
+    e = np.abs(rng.normal(0.4, 0.1, d.size))
+    calm = ErrorModel.from_errors("geometry+field", e, d)
+    e_away = e.copy()
+    e_away[3] = 100.0
+    away = ErrorModel.from_errors("geometry+field", e_away, d)
+    # capped at three medians, the one error moves q² by well under 2×, not by ~300×
+    assert calm.q2(1.5) < away.q2(1.5) < 2.0 * calm.q2(1.5)
+    # the per-distance quantiles, recorded beside it, are the errors' own
+    assert away.per_distance[0][1] == pytest.approx(
+        float(np.quantile(e_away[d == 500.0], 0.68)) ** 2)
