@@ -471,7 +471,9 @@ class GazeCorrector:
         closed = lens.closed_form
         project = lens.project_one
         cornn = self._cornn
-        run_one = cornn.run_one if isinstance(cornn, OnnxModel) else None
+        # this corrector's own caller: its buffers, its lock (correctors sharing a model
+        # do not wait on each other)
+        run_one = cornn.one_runner() if isinstance(cornn, OnnxModel) else None
         rho = self._rho
         geom = self._geometry
         stage = self.stage
@@ -575,7 +577,7 @@ class GazeCorrector:
                         ot, op, od = np.asarray(learned(np.array([row], np.float32)),
                                                 float)[0].tolist()
                     elif run_one is not None:
-                        ot, op, od = run_one((nx, ny, nz, th, ph, d))
+                        ot, op, od = run_one(nx, ny, nz, th, ph, d)
                     else:
                         ot, op, od = np.asarray(cornn(np.array([[nx, ny, nz, th, ph, d]],
                                                                np.float32)), float)[0].tolist()

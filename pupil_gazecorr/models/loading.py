@@ -57,6 +57,14 @@ def _binding_runner(session, binding) -> Callable[[], None]:
     return lambda: session.run_with_iobinding(binding)
 
 
+def _row_caller(one: Callable[..., tuple[float, ...]]
+                ) -> Callable[[tuple[float, ...] | list[float]], tuple[float, ...]]:
+    """A :meth:`OnnxModel.one_runner` caller that takes its inputs as one row."""
+    def run_one(row: tuple[float, ...] | list[float]) -> tuple[float, ...]:
+        return one(*row)
+    return run_one
+
+
 def device_of(trained_on: dict | None) -> str:
     """The kind of glasses (``core.device`` name) a model's ``trained_on`` names; Invisible
     when it names none (every model before the device registry was trained for it)."""
@@ -175,7 +183,7 @@ class OnnxModel:
         #: path; float32 inside, as the batch path): :meth:`one_runner` over the whole row.
         #: A row of another length raises ``struct.error``.
         self.run_one: Callable[[tuple[float, ...] | list[float]], tuple[float, ...]] = \
-            self.one_runner()
+            _row_caller(self.one_runner())
         self._card: dict | None = None
 
     # --- validation ---------------------------------------------------------------------
@@ -267,9 +275,9 @@ class OnnxModel:
                    ) -> Callable[..., tuple[float, ...]]:
         """A low-latency caller for one sample whose last ``len(tail)`` inputs are fixed.
 
-        With ``tail`` (e.g. the learned stage's wearer conditioning, constant for a profile)
-        the caller takes the ``width - len(tail)`` leading inputs as separate floats; without,
-        one row of ``width`` floats. It owns (1, width) in / (1, 3) out float32 buffers bound
+        The caller takes the ``width - len(tail)`` leading inputs as separate floats (all
+        ``width`` without a ``tail``; the learned stage's wearer conditioning, constant for a
+        profile, is its tail). It owns (1, width) in / (1, 3) out float32 buffers bound
         once to its own IOBinding: binding saves ~2 µs a call over ``session.run``'s argument
         conversion, and the fixed part is packed once, not per sample. A lock keeps two
         threads from sharing its buffers mid-call. Wrong counts raise ``struct.error``.
@@ -295,21 +303,15 @@ class OnnxModel:
         run = _binding_runner(self._session, binding)
         lock = threading.Lock()
 
-        def one_row(row: tuple[float, ...] | list[float]) -> tuple[float, ...]:
-            with lock:
-                pack(b_in, 0, *row)
-                run()
-                return unpack(b_out)
-
-        def one_head(*values: float) -> tuple[float, ...]:
+        def one(*values: float) -> tuple[float, ...]:
             with lock:
                 pack(b_in, 0, *values)
                 run()
                 return unpack(b_out)
 
-        # The binding holds raw pointers into the buffers: the memoryviews the callers close
+        # The binding holds raw pointers into the buffers: the memoryviews the caller closes
         # over keep both arrays alive, and ``run`` the binding, as long as the caller lives.
-        return one_head if tail else one_row
+        return one
 
     @property
     def session(self):
