@@ -34,8 +34,9 @@ MEAN, SD, FALL = (2.25, 2.75), (1.2, 2.0), (2.0, 3.0)
 WALKING_EYE_X_MM = (10.3, 26.9)
 
 
-def point(bias_factor: float, eye_factor: float, seed: int, device) -> dict:
-    """The Baseline of the default cohort at ``seed`` with its biases and eyes scaled."""
+def point(bias_factor: float, eye_factor: float, seed: int, device, robot) -> dict:
+    """The Baseline of the default cohort at ``seed`` with its biases and eyes scaled
+    (``robot``: that seed's training-wearer dataset, which the scaling does not touch)."""
     from pupil_gazecorr.core.dataset import Dataset
     from pupil_gazecorr.evaluation import EvalContext, evaluate
     from pupil_gazecorr.sim import protocols
@@ -44,7 +45,6 @@ def point(bias_factor: float, eye_factor: float, seed: int, device) -> dict:
         w, bias_deg=tuple(bias_factor * b for b in w.bias_deg),
         eye_offset_mm=tuple(eye_factor * v for v in w.eye_offset_mm))
         for w in protocols.default_cohort(seed, device=device.name)]
-    robot = Dataset(None, *protocols.robot_grid(seed, device=device)[:2])
     fx, meta, truth = protocols.desk_grid(cohort, seed, device=device)
     b = evaluate(Dataset(None, fx, meta), ["baseline"],
                  EvalContext(robot, truth=truth))["methods"]["baseline"]
@@ -63,17 +63,19 @@ def main() -> int:
     ap.add_argument("--json", default="benchmarks/results/cohort_sweep.json")
     args = ap.parse_args()
     from pupil_gazecorr.core.atomic import atomic_write_json
+    from pupil_gazecorr.core.dataset import Dataset
     from pupil_gazecorr.core.device import device_spec
     from pupil_gazecorr.sim import protocols
     from pupil_gazecorr.sim.model import DeviceModel
 
     dev = DeviceModel.for_device("invisible")
+    robots = {s: Dataset(None, *protocols.robot_grid(s, device=dev)[:2]) for s in SEEDS}
     sd_x = device_spec("invisible").wearer_eye_sd_mm[0]
     t0 = time.time()
     rows = []
     for bf in (float(v) for v in args.bias.split(",")):
         for ef in (float(v) for v in args.eye.split(",")):
-            runs = {str(s): point(bf, ef, s, dev) for s in SEEDS}
+            runs = {str(s): point(bf, ef, s, dev, robots[s]) for s in SEEDS}
             met = {k: all(lo <= r[key] <= hi for r in runs.values())
                    for k, key, (lo, hi) in (("mean", "mean_deg", MEAN), ("sd", "sd_deg", SD),
                                             ("fall", "fall_50_to_130", FALL))}
