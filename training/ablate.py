@@ -18,7 +18,10 @@ GPU job).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
+
+from pupil_gazecorr.core.errors import ModelError
 
 from .config import TrainConfig, load_config
 from .runio import write_json_atomic
@@ -267,6 +270,14 @@ def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "r
                                      conditioned=conditioned, progress=progress,
                                      cache=cache, export=False, grid=grid, log=lambda *_: None)
                 h = s["evaluation"]["heldout_wearers"]
+                if not math.isfinite(h["learned_mean_deg"]):
+                    # a number that is not one must not become a row, nor a file a rerun
+                    # would read back; the rows and seeds written so far stay for the rerun
+                    raise ModelError(
+                        f"ablation row {name!r}, seed {c.seed}: the trained net's held-out "
+                        f"error is {h['learned_mean_deg']} (training diverged); nothing was "
+                        f"written for it, and a rerun with --out {out} resumes from the rows "
+                        "already finished")
                 rec = {**key, "mean_deg": h["learned_mean_deg"],
                        "physics_field_mean_deg": h["physics_field_mean_deg"],
                        "improvement_percent": h["improvement_percent"],

@@ -105,3 +105,35 @@ def test_wearer_ablation_rows_get_a_seed_se_and_a_killed_run_resumes(tmp_path, m
     trained.clear()
     run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **other)
     assert len(trained) == 4
+
+
+def test_a_wearer_ablation_whose_training_diverges_fails_and_keeps_what_finished(tmp_path,
+                                                                                monkeypatch):
+    import math
+
+    import training.wearer_net as wn
+    from pupil_gazecorr.core.errors import ModelError
+    from pupil_gazecorr.correction.prior import default_prior
+    from training.ablate import run_wearer_ablations
+    from training.cohorts import CohortSpec
+
+    spec = CohortSpec("ablate-nan", "invisible", eye_sd_mm=(6.0, 3.0, 3.0))
+    tiny = load_config("wearer", layers=2, units=16, augment_count=1, samples_per_epoch=5000,
+                       batch_size=1024, epochs=1, patience=100, max_minutes=0.0, threads=1)
+    real = wn.train_wearer_net
+
+    def diverging(*a, **k):   # the second seed's net comes out NaN
+        s = real(*a, **k)
+        if a[2].seed == tiny.seed + 1:
+            s["evaluation"]["heldout_wearers"]["learned_mean_deg"] = math.nan
+        return s
+
+    monkeypatch.setattr(wn, "train_wearer_net", diverging)
+    with pytest.raises(ModelError, match=r"'reference', seed 1: .* nan .* resumes"):
+        run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, grid="desk",
+                             n_wearers=4, n_test_wearers=2, only=["no residual"], seeds=2,
+                             reference=tiny, log=lambda *_: None)
+    # the finished seed is kept for the rerun; nothing stands for the diverged one, no report
+    assert (tmp_path / "reference" / "seed_0.json").is_file()
+    assert not (tmp_path / "reference" / "seed_1.json").exists()
+    assert not (tmp_path / "ablation.json").exists()
