@@ -260,9 +260,13 @@ def run_wearer_ablations(spec, prior, scale: str = "small", out: str | Path = "r
         for k in range(seeds):
             c = cfg.replace(seed=cfg.seed + k)
             done = folder / f"seed_{c.seed}.json"
-            key = json.loads(json.dumps({   # as read back from the file (lists, not tuples)
-                "config": c.to_dict(), "conditioned": conditioned, "cohort": spec.name,
-                "grid": grid, "n_wearers": n_wearers, "n_test_wearers": n_test_wearers}))
+            # what the result depends on, as read back from the file (lists, not tuples):
+            # the cohort's whole spec (its name does not change with its spreads) and the
+            # prior its wearers are fitted under
+            key = json.loads(json.dumps({
+                "config": c.to_dict(), "conditioned": conditioned, "cohort": spec.to_dict(),
+                "prior": prior.distribution_sha256, "grid": grid, "n_wearers": n_wearers,
+                "n_test_wearers": n_test_wearers}))
             rec = _finished(done, key)
             if rec is None:
                 s = train_wearer_net(spec, prior, c, folder, folder, n_wearers=n_wearers,

@@ -48,6 +48,7 @@ def test_size_rows_name_the_scaled_net_beside_the_papers():
 
 
 def test_wearer_ablation_rows_get_a_seed_se_and_a_killed_run_resumes(tmp_path, monkeypatch):
+    import dataclasses
     import math
 
     import training.wearer_net as wn
@@ -100,11 +101,17 @@ def test_wearer_ablation_rows_get_a_seed_se_and_a_killed_run_resumes(tmp_path, m
     (tmp_path / "no_residual" / "seed_1.json").write_text('{"mean_deg": ')
     third = run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **args)
     assert trained == [tiny.seed + 1] and set(third["rows"]) == set(rows)
-    # another configuration is not mistaken for a finished one
+    # another configuration is not mistaken for a finished one: another net, another
+    # cohort under the same name (other spreads), another prior
     other = dict(args, reference=tiny.replace(units=8))
     trained.clear()
     run_wearer_ablations(spec, default_prior("invisible"), out=tmp_path, **other)
     assert len(trained) == 4
+    for sp, pr in ((spec.replace(eye_sd_mm=(9.0, 3.0, 3.0)), default_prior("invisible")),
+                   (spec, dataclasses.replace(default_prior("invisible"), gain_sd=0.05))):
+        trained.clear()
+        run_wearer_ablations(sp, pr, out=tmp_path, **args)
+        assert len(trained) == 4
 
 
 def test_a_wearer_ablation_whose_training_diverges_fails_and_keeps_what_finished(tmp_path,
